@@ -1,0 +1,243 @@
+"""Motion of the poppet assembly: forces, phases and event-exact integration.
+
+The equation of motion is the paper's Eq. (11),
+
+    m x'' + c x'|x'| + k x = F(t) - f sgn(x'),
+
+with the driving force of Eq. (12) written without the friction term,
+
+    F_drive(t) = p_cg(t) A_piston - p_upstream,g(t) A_poppet - m g - k x_c,
+
+so that the O-ring friction f opposes the motion in either direction (Coulomb friction;
+the paper only opens the valve, where this is its "- f"). ``c = 0`` below the oil level
+(air phase, Eq. 1) and ``c = c_oil`` of Eq. (8) once oil reaches the orifice (Eq. 10).
+
+Events are located to round-off by shortening the RK4 step that crosses them:
+
+- *leaving the seat* when F_drive(t) exceeds f (the crack condition, F(t) > 0 in Eq. 12);
+- *oil reaches the orifice* at x = x_air moving up: the velocity is reset to 0, as the
+  paper argues (an incompressible oil column meeting the top wall);
+- *full stroke* at x = x_stroke: the collar stops the poppet (v = 0) and holds it while
+  the net force does not pull it back by more than f;
+- *seated* at x = 0 moving down, and *stopped* where the velocity passes through zero.
+
+Closing is outside the paper's scope; this model closes the valve with the same
+equations (oil damping above x_air, none below, no velocity reset on the way down).
+
+Standard library only: this module is bundled into the FMU.
+"""
+
+import math
+
+from .integrator import find_root, rk4_step
+from .parameters import INPUT_SPECS, ValveParameters
+
+SEATED, AIR_PHASE, OIL_PHASE, FULLY_OPEN = 0, 1, 2, 3
+PHASE_NAMES = {SEATED: "seated", AIR_PHASE: "air-controlled", OIL_PHASE: "oil-controlled",
+               FULLY_OPEN: "fully open"}
+
+# Event names recorded in ValveModel.events as (time, name).
+LEFT_SEAT, OIL_REACHED, FULL_STROKE = "left_seat", "oil_reached", "full_stroke"
+SEAT_REACHED, LEFT_FULL_STROKE, STOPPED, STARTED, AIR_REGION = (
+    "seated", "left_full_stroke", "stopped", "started", "air_region")
+
+
+def _input_function(value, spec):
+    """Turn a held value (float) or a history (callable of t) into a function of t."""
+    if callable(value):
+        return value, False
+    value = spec.check(value)
+    return (lambda t: value), True
+
+
+class ValveModel:
+    """State and integration of the valve (SI units).
+
+    >>> model = ValveModel()
+    >>> model.advance(0.1, p_command=30e5, p_upstream=5e5)   # a held 29 bar gauge command
+    >>> model.phase in (AIR_PHASE, OIL_PHASE, FULLY_OPEN)
+    True
+    """
+
+    def __init__(self, params=None, t0=0.0):
+        self.params = ValveParameters.reference() if params is None else params
+        self.t = float(t0)
+        self.x = 0.0          # m, displacement from the seat
+        self.v = 0.0          # m/s, upward positive
+        self.direction = 0    # 0 at rest, +1 opening, -1 closing
+        self.events = []      # [(time s, event name)]
+
+    # --- state --------------------------------------------------------------------------
+    @property
+    def phase(self):
+        p = self.params
+        if self.direction == 0 and self.x <= 0.0:
+            return SEATED
+        if self.direction == 0 and self.x >= p.x_stroke:
+            return FULLY_OPEN
+        if p.x_air < p.x_stroke and self.x >= p.x_air and not (self.direction < 0 and self.x == p.x_air):
+            return OIL_PHASE
+        return AIR_PHASE
+
+    @property
+    def opening(self):
+        """x / x_stroke (1)."""
+        return self.x / self.params.x_stroke
+
+    def get_state(self):
+        return {"t": self.t, "x": self.x, "v": self.v, "direction": self.direction,
+                "events": [list(e) for e in self.events]}
+
+    def set_state(self, state):
+        self.t, self.x, self.v = float(state["t"]), float(state["x"]), float(state["v"])
+        self.direction = int(state["direction"])
+        self.events = [tuple(e) for e in state["events"]]
+
+    def event_time(self, name):
+        """Time of the first event called ``name``, or None."""
+        for time, event in self.events:
+            if event == name:
+                return time
+        return None
+
+    # --- forces -------------------------------------------------------------------------
+    def driving_force(self, p_command, p_upstream):
+        """F_drive in N for absolute pressures in Pa: Eq. (12) without the friction term."""
+        p = self.params
+        return (p.A_piston * (p_command - p.p_ambient) - p.A_poppet * (p_upstream - p.p_ambient)
+                - p.m * p.g - p.k * p.x_c)
+
+    def _break_away(self, net):
+        """Direction the poppet starts to move in, at rest with net force ``net`` (0: stays)."""
+        f = self.params.f
+        if net > f and self.x < self.params.x_stroke:
+            return 1
+        if net < -f and self.x > 0.0:
+            return -1
+        return 0
+
+    # --- integration --------------------------------------------------------------------
+    def advance(self, t_end, p_command, p_upstream):
+        """Integrate to ``t_end`` (s) under absolute pressures in Pa.
+
+        Each pressure is either a number, held over the interval (FMI co-simulation), or a
+        function of time. On any error the state is left as it was before the call.
+        """
+        t_end = float(t_end)
+        if not math.isfinite(t_end) or t_end < self.t - 1e-12 * max(1.0, abs(self.t)):
+            raise ValueError(f"t_end = {t_end!r} s must be finite and not before the current "
+                             f"time {self.t!r} s")
+        pc, pc_held = _input_function(p_command, INPUT_SPECS["p_command"])
+        pu, pu_held = _input_function(p_upstream, INPUT_SPECS["p_upstream"])
+        for when in (self.t, t_end):
+            INPUT_SPECS["p_command"].check(pc(when))
+            INPUT_SPECS["p_upstream"].check(pu(when))
+        p = self.params
+        a_c, a_u = p.A_piston, p.A_poppet
+        offset = -a_c * p.p_ambient + a_u * p.p_ambient - p.m * p.g - p.k * p.x_c
+        if pc_held and pu_held:
+            held = a_c * pc(0.0) - a_u * pu(0.0) + offset
+            drive = lambda t: held  # noqa: E731
+        else:
+            drive = lambda t: a_c * pc(t) - a_u * pu(t) + offset  # noqa: E731
+        snapshot = self.get_state()
+        try:
+            self._integrate(t_end, drive, pc_held and pu_held)
+            if not (math.isfinite(self.x) and math.isfinite(self.v)):
+                raise ArithmeticError(f"the integration diverged (x = {self.x!r} m, "
+                                      f"v = {self.v!r} m/s); reduce h = {p.h!r} s")
+        except BaseException:
+            self.set_state(snapshot)
+            raise
+        self.t = t_end  # no drift: the end time is the requested one
+
+    def _integrate(self, t_end, drive, held):
+        p = self.params
+        k, f, inv_m, h = p.k, p.f, 1.0 / p.m, p.h
+        x_air, x_stroke, c_oil = p.x_air, p.x_stroke, p.c_oil
+        has_oil = x_air < x_stroke
+        sliver = 1e-12 * max(1.0, abs(t_end))
+        events = self.events
+        t, x, v, d = self.t, self.x, self.v, self.direction
+        while t_end - t > sliver:
+            step = min(h, t_end - t)
+            if t_end - (t + step) <= sliver:
+                step = t_end - t
+            if d == 0:  # at rest: seated, at full stroke, or stopped mid-stroke
+                self.x = x
+                d = self._break_away(drive(t) - k * x)
+                if d == 0:
+                    if held:  # constant force: it stays at rest for the whole interval
+                        t = t_end
+                        break
+                    d_end = self._break_away(drive(t + step) - k * x)
+                    if d_end == 0:
+                        t += step
+                        continue
+                    threshold = f * d_end
+                    g = lambda s: drive(t + s) - k * x - threshold  # noqa: E731
+                    t += find_root(g, 0.0, step, g(0.0), g(step))
+                    d = d_end
+                if x <= 0.0:
+                    events.append((t, LEFT_SEAT))
+                elif x >= x_stroke:
+                    events.append((t, LEFT_FULL_STROKE))
+                elif not (events and events[-1][0] == t):  # not the restart after a reset
+                    events.append((t, STARTED))
+                continue
+            # moving in direction d: damping and the next boundary are fixed for the step
+            if d > 0:
+                c = c_oil if (has_oil and x >= x_air) else 0.0
+                bound = x_air if (has_oil and x < x_air) else x_stroke
+            else:
+                c = c_oil if (has_oil and x > x_air) else 0.0
+                bound = x_air if (has_oil and x > x_air and x_air > 0.0) else 0.0
+            friction = f * d
+
+            def accel(tt, xx, vv):  # Eq. (14) with Coulomb friction
+                return (drive(tt) - k * xx - c * vv * abs(vv) - friction) * inv_m
+
+            x1, v1 = rk4_step(accel, t, x, v, step)
+            crosses = (x1 - bound) * d >= 0.0
+            reverses = v1 * d <= 0.0
+            if reverses and v == 0.0 and not crosses:
+                # started from rest but the force fell away within the step: retry shorter
+                if step > 1e-15:
+                    h_retry = 0.5 * step
+                    x1, v1 = rk4_step(accel, t, x, v, h_retry)
+                    if v1 * d > 0.0:
+                        t, x, v = t + h_retry, x1, v1
+                        continue
+                t += step
+                d = 0
+                continue
+            if not (crosses or reverses):
+                t, x, v = t + step, x1, v1
+                continue
+            s_event, kind = step, None
+            if crosses:
+                g = lambda s: rk4_step(accel, t, x, v, s)[0] - bound  # noqa: E731
+                s_event, kind = find_root(g, 0.0, step, x - bound, x1 - bound), "position"
+            if reverses and v != 0.0:
+                gv = lambda s: rk4_step(accel, t, x, v, s)[1]  # noqa: E731
+                s_v = find_root(gv, 0.0, step, v, v1)
+                if kind is None or s_v < s_event:
+                    s_event, kind = s_v, "velocity"
+            x_e, v_e = rk4_step(accel, t, x, v, s_event)
+            t += s_event
+            if kind == "velocity":
+                x, v, d = min(max(x_e, 0.0), x_stroke), 0.0, 0
+                events.append((t, STOPPED))
+            elif d > 0 and bound == x_stroke:
+                x, v, d = x_stroke, 0.0, 0
+                events.append((t, FULL_STROKE))
+            elif d > 0:  # oil meets the top wall: v = 0 at the onset of phase 2 (paper)
+                x, v, d = x_air, 0.0, 0
+                events.append((t, OIL_REACHED))
+            elif bound == 0.0:
+                x, v, d = 0.0, 0.0, 0
+                events.append((t, SEAT_REACHED))
+            else:
+                x, v = x_air, v_e
+                events.append((t, AIR_REGION))
+        self.t, self.x, self.v, self.direction = t, x, v, d

@@ -1,0 +1,1 @@
+"""Tooling around the valve FMU: build, run through fmpy, measure, calibrate, validate."""

@@ -1,0 +1,102 @@
+"""Measured figures of an opening, with one definition used everywhere.
+
+A ``Trajectory`` is the sampled output of a run (of the FMU or of the plain model) on a
+uniform communication grid. The definitions:
+
+- **crack instant** ``t_open``: the instant the poppet leaves the seat; on the grid, the
+  last sample with x = 0 before the motion. (With held inputs the poppet leaves exactly
+  at a communication point, so this is exact for the FMU.)
+- **crack pressure**: command pressure (gauge) applied at the crack instant.
+- **switch instant** ``t_switch``: the poppet reaches x_air (oil meets the orifice),
+  located between samples by the last air-phase velocity.
+- **full-stroke instant** ``t_full``: the poppet reaches x_stroke, located likewise.
+- **opening duration**: t_full - t_open.
+- **rate at the end of phase 1**: the velocity on arrival at x_air (just before the
+  velocity reset), extrapolated from the last two air-phase samples.
+- **rate during phase 2**: the mean opening rate of phase 2,
+  (x_stroke - x_air) / (t_full - t_switch): the slope of the displacement curve, which is
+  what the paper compares between experiment and simulation.
+"""
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from valve_model import AIR_PHASE, FULLY_OPEN, OIL_PHASE, SEATED
+
+
+@dataclass
+class Trajectory:
+    """Sampled run: arrays over time (s) of x (m), v (m/s), phase, pressures (Pa abs)."""
+
+    time: np.ndarray
+    x: np.ndarray
+    v: np.ndarray
+    phase: np.ndarray
+    p_command: np.ndarray
+    p_upstream: np.ndarray
+    p_ambient: float
+    x_air: float
+    x_stroke: float
+    source: str = ""
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass
+class OpeningFigures:
+    """Figures of one opening (SI: s, Pa gauge, m/s); None where the event did not occur."""
+
+    t_open: Optional[float]
+    crack_pressure: Optional[float]
+    t_switch: Optional[float]
+    t_full: Optional[float]
+    duration: Optional[float]
+    rate_end_phase1: Optional[float]
+    rate_phase2: Optional[float]
+
+    def as_dict(self):
+        return dict(self.__dict__)
+
+
+def _first(mask):
+    idx = np.flatnonzero(mask)
+    return int(idx[0]) if idx.size else None
+
+
+def _arrival(traj, j, level):
+    """Instant and velocity at which x reaches ``level`` between samples j-1 and j."""
+    t0, x0, v0 = traj.time[j - 1], traj.x[j - 1], traj.v[j - 1]
+    if v0 <= 0.0 or x0 >= level:
+        return float(traj.time[j]), float(v0)
+    dt = min((level - x0) / v0, traj.time[j] - t0)
+    slope = 0.0
+    if j >= 2 and traj.phase[j - 2] == traj.phase[j - 1]:
+        slope = (v0 - traj.v[j - 2]) / (t0 - traj.time[j - 2])
+    return float(t0 + dt), float(v0 + slope * dt)
+
+
+def measure_opening(traj: Trajectory) -> OpeningFigures:
+    """Measure the first opening in ``traj`` (definitions in the module docstring)."""
+    moving = _first(traj.x > 0.0)
+    if moving is None or moving == 0:
+        return OpeningFigures(None, None, None, None, None, None, None)
+    t_open = float(traj.time[moving - 1])
+    crack = float(traj.p_command[moving - 1] - traj.p_ambient)
+    full = _first(traj.phase == FULLY_OPEN)
+    t_full = _arrival(traj, full, traj.x_stroke)[0] if full is not None else None
+    t_switch = rate1 = rate2 = None
+    if traj.x_air < traj.x_stroke and traj.x_air > 0.0:
+        oil = _first((traj.phase == OIL_PHASE) | (traj.phase == FULLY_OPEN))
+        if oil is not None and traj.phase[oil] == OIL_PHASE:
+            t_switch, rate1 = _arrival(traj, oil, traj.x_air)
+    elif traj.x_air >= traj.x_stroke and full is not None:
+        rate1 = _arrival(traj, full, traj.x_stroke)[1]
+    if t_switch is not None and t_full is not None:
+        rate2 = (traj.x_stroke - traj.x_air) / (t_full - t_switch)
+    duration = t_full - t_open if t_full is not None else None
+    return OpeningFigures(t_open, crack, t_switch, t_full, duration, rate1, rate2)
+
+
+__all__ = ["AIR_PHASE", "FULLY_OPEN", "OIL_PHASE", "OpeningFigures", "SEATED", "Trajectory",
+           "measure_opening"]
