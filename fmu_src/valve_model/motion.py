@@ -45,7 +45,15 @@ SEAT_REACHED, LEFT_FULL_STROKE, STOPPED, STARTED, AIR_REGION = (
 def _input_function(value, spec):
     """Turn a held value (float) or a history (callable of t) into a function of t."""
     if callable(value):
-        return value, False
+        lo, hi = spec.minimum, spec.maximum
+
+        def checked(t):  # every evaluation, not just the interval's ends
+            pressure = value(t)
+            if lo <= pressure <= hi:  # False for NaN
+                return pressure
+            return spec.check(pressure)  # raises ValueError naming the quantity
+
+        return checked, False
     value = spec.check(value)
     return (lambda t: value), True
 

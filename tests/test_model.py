@@ -1,0 +1,608 @@
+"""Tests of the physics package ``valve_model`` against closed forms and the paper.
+
+Paper: /work/shared/paper/valve-paper.md, Eqs. 1-30. Every check here has an independent
+reference: a closed-form solution, a by-hand evaluation of the paper's equations, or an
+invariant of the event handling (exact event location, no drift in time, state kept on
+error). The whole file runs in a few seconds.
+"""
+
+import math
+
+import pytest
+
+from valve_model import (AIR_PHASE, CRACK_PRESSURE_GAUGE, FULLY_OPEN, OIL_PHASE, SEATED,
+                         FirstOrderRise, ValveModel, ValveParameters, find_root,
+                         load_calibration, oil_damping_coefficient,
+                         spring_precompression_for_crack, rk4_step)
+
+P_AMB = 1.0e5        # Pa absolute
+P_UP = 5.0e5         # Pa absolute, the paper's standard upstream pressure
+P_OPEN = 30.0e5      # Pa absolute: a held command well above the 18.32 bar gauge crack
+
+
+def reference():
+    return ValveParameters.reference()
+
+
+def reference_rise():
+    cal = load_calibration()["command_pressure"]
+    assert cal["model"] == "first_order_rise"
+    return FirstOrderRise(p_supply=cal["p_supply"], tau=cal["tau"],
+                          p_initial=cal["p_initial"], t_start=cal["t_start"])
+
+
+def names(model):
+    return [event[1] for event in model.events]
+
+
+def times(model):
+    return [event[0] for event in model.events]
+
+
+def net_force(params, p_command, p_upstream=P_UP):
+    """Eq. (12): F = p_cg A_piston - p_upstream,g A_poppet - f - m g - k x_c (by hand)."""
+    return ((p_command - params.p_ambient) * params.A_piston
+            - (p_upstream - params.p_ambient) * params.A_poppet
+            - params.f - params.m * params.g - params.k * params.x_c)
+
+
+# =====================================================================================
+# 1. RK4 (Eqs. 13-30) against known solutions
+# =====================================================================================
+
+def _integrate(accel, x0, v0, t_end, n):
+    h = t_end / n
+    t, x, v = 0.0, x0, v0
+    for i in range(n):
+        x, v = rk4_step(accel, t, x, v, h)
+        t = (i + 1) * h
+    return x, v
+
+
+def _observed_order(accel, exact, x0, v0, t_end, n):
+    x_h, v_h = _integrate(accel, x0, v0, t_end, n)
+    x_h2, v_h2 = _integrate(accel, x0, v0, t_end, 2 * n)
+    x_ex, v_ex = exact(t_end)
+    err_h = math.hypot(x_h - x_ex, v_h - v_ex)
+    err_h2 = math.hypot(x_h2 - x_ex, v_h2 - v_ex)
+    return math.log2(err_h / err_h2), err_h, err_h2
+
+
+def test_rk4_harmonic_oscillator_fourth_order():
+    w = 3.0
+
+    def accel(t, x, v):
+        return -w * w * x
+
+    def exact(t):
+        return math.cos(w * t), -w * math.sin(w * t)
+
+    order, err_h, err_h2 = _observed_order(accel, exact, 1.0, 0.0, 5.0, 200)
+    assert 1e-9 < err_h2 < err_h < 1e-5          # well above round-off, well below O(1)
+    assert 3.8 <= order <= 4.2, order
+    assert 15.0 < err_h / err_h2 < 17.0
+
+
+def test_rk4_forced_oscillator_uses_the_stage_times():
+    """x'' = -w^2 x + cos(W t) from rest: only right if F is sampled at t0, t0+h/2, t0+h."""
+    w, big_w = 2.0, 5.0
+
+    def accel(t, x, v):
+        return -w * w * x + math.cos(big_w * t)
+
+    def exact(t):
+        s = 1.0 / (w * w - big_w * big_w)
+        return (s * (math.cos(big_w * t) - math.cos(w * t)),
+                s * (-big_w * math.sin(big_w * t) + w * math.sin(w * t)))
+
+    order, err_h, _ = _observed_order(accel, exact, 0.0, 0.0, 4.0, 100)
+    assert err_h < 1e-5
+    assert 3.8 <= order <= 4.2, order
+
+
+def test_rk4_quadratic_damping_fourth_order():
+    """m v' = -c v|v|: v = v0 / (1 + c v0 t / m), x = (m / c) ln(1 + c v0 t / m)."""
+    m, c, v0 = 2.0, 3.0, 1.5
+
+    def accel(t, x, v):
+        return -c * v * abs(v) / m
+
+    def exact(t):
+        s = 1.0 + c * v0 * t / m
+        return m / c * math.log(s), v0 / s
+
+    order, err_h, _ = _observed_order(accel, exact, 0.0, v0, 2.0, 40)
+    assert err_h < 1e-4
+    assert 3.8 <= order <= 4.2, order
+
+
+def test_rk4_step_is_the_papers_eqs_17_to_30_by_hand():
+    """One step evaluated literally from Eqs. (17)-(30), combined with the RK4 weights."""
+    m, k, c = 10.0, 77_000.0, 2.8e6
+
+    def force(t):  # a time-varying F(t) (Eq. 12) so that the stage times matter
+        return 9000.0 + 4000.0 * math.sin(40.0 * t)
+
+    def a(x, v, t):  # Eq. (14)
+        return (force(t) - k * x - c * v ** 2) / m
+
+    t0, x0, v0, h = 0.0731, 0.0152, 0.041, 2e-5
+    k1x = v0                                   # (17)
+    k1v = a(x0, v0, t0)                        # (18)
+    x_p, v_p = x0 + k1x * h / 2, v0 + k1v * h / 2            # (19), (20)
+    k2x, k2v = v_p, a(x_p, v_p, t0 + 0.5 * h)                # (21), (22)
+    x_pp, v_pp = x0 + k2x * h / 2, v0 + k2v * h / 2          # (23), (24)
+    k3x, k3v = v_pp, a(x_pp, v_pp, t0 + 0.5 * h)             # (25), (26)
+    x_ppp, v_ppp = x0 + k3x * h, v0 + k3v * h                # (27), (28)
+    k4x, k4v = v_ppp, a(x_ppp, v_ppp, t0 + h)                # (29), (30)
+    # Eqs. (15)/(16) with the classic weights 1, 2, 2, 1 over 6 (the printed "K1 + K2 + K3
+    # + K4" cannot be meant: it would not even reproduce uniform motion, see below).
+    x1 = x0 + (k1x + 2 * k2x + 2 * k3x + k4x) * h / 6
+    v1 = v0 + (k1v + 2 * k2v + 2 * k3v + k4v) * h / 6
+
+    got_x, got_v = rk4_step(lambda t, x, v: a(x, v, t), t0, x0, v0, h)
+    assert got_x == pytest.approx(x1, rel=1e-14, abs=0.0)
+    assert got_v == pytest.approx(v1, rel=1e-14, abs=0.0)
+    assert got_v != pytest.approx(v0, rel=1e-3)          # the step really did something
+
+
+def test_rk4_weights_reproduce_uniform_and_uniformly_accelerated_motion_exactly():
+    # x'' = 0: x1 = x0 + v0 h (the literal weights 1/6 (K1+K2+K3+K4) would give 2/3 v0 h)
+    assert rk4_step(lambda t, x, v: 0.0, 0.0, 0.25, 2.0, 0.5) == (1.25, 2.0)
+    # x'' = a constant: exact quadratic
+    x1, v1 = rk4_step(lambda t, x, v: 3.0, 1.0, 0.5, -1.0, 0.5)
+    assert x1 == pytest.approx(0.5 - 0.5 + 1.5 * 0.25, rel=1e-15)
+    assert v1 == pytest.approx(-1.0 + 1.5, rel=1e-15)
+
+
+def test_find_root_reaches_round_off_and_returns_the_event_side():
+    f = lambda z: math.cos(z) - z  # noqa: E731
+    root = find_root(f, 0.0, 1.0, f(0.0), f(1.0))
+    assert abs(root - 0.7390851332151607) < 1e-15
+    assert f(root) <= 0.0                     # on the f_hi (< 0) side of the bracket
+
+
+# =====================================================================================
+# 2. Closed-form air phase (c = 0): m x'' + k x = F, x = F/k (1 - cos w t)
+# =====================================================================================
+
+@pytest.mark.parametrize("x_air", [30e-3, 1.0])   # x_air >= x_stroke: no oil at all
+def test_air_phase_matches_undamped_closed_form(x_air):
+    p = reference().with_changes(x_air=x_air, h=2e-6)
+    force = net_force(p, P_OPEN)
+    w = math.sqrt(p.k / p.m)
+    t_full = math.acos(1.0 - p.k * p.x_stroke / force) / w
+    model = ValveModel(p)
+    assert force == pytest.approx(model.driving_force(P_OPEN, P_UP) - p.f, rel=1e-13)
+
+    for i in range(1, 40):
+        t = t_full * i / 40.0 + 1.234567e-7       # off the step grid
+        model.advance(t, P_OPEN, P_UP)
+        assert model.t == t
+        x_exact = force / p.k * (1.0 - math.cos(w * t))
+        v_exact = force / p.k * w * math.sin(w * t)
+        assert model.x == pytest.approx(x_exact, rel=1e-9, abs=0.0)
+        assert model.v == pytest.approx(v_exact, rel=1e-9, abs=0.0)
+        assert model.phase == AIR_PHASE
+
+    model.advance(2.0 * t_full, P_OPEN, P_UP)
+    assert names(model) == ["left_seat", "full_stroke"]
+    assert model.event_time("left_seat") == 0.0
+    assert model.event_time("full_stroke") == pytest.approx(t_full, rel=1e-10, abs=0.0)
+    assert (model.x, model.v, model.phase) == (p.x_stroke, 0.0, FULLY_OPEN)
+
+
+def test_no_oil_density_gives_piecewise_closed_form_with_velocity_reset():
+    """rho_oil = 0: c = 0 in both phases, but the paper's v = 0 restart at x_air remains.
+
+    Phase 1 from the seat: x = F/k (1 - cos w t) up to x_air at t1; phase 2 from rest at
+    x_air: x = F/k - (F/k - x_air) cos w (t - t1) up to x_stroke.
+    """
+    p = reference().with_changes(rho_oil=0.0, h=2e-6)
+    assert p.c_oil == 0.0
+    force = net_force(p, P_OPEN)
+    w, x_eq = math.sqrt(p.k / p.m), force / p.k
+    t1 = math.acos(1.0 - p.x_air / x_eq) / w
+    t2 = t1 + math.acos((x_eq - p.x_stroke) / (x_eq - p.x_air)) / w
+
+    model = ValveModel(p)
+    model.advance(0.5 * (t1 + t2), P_OPEN, P_UP)
+    tau = model.t - t1
+    assert model.phase == OIL_PHASE
+    assert model.x == pytest.approx(x_eq - (x_eq - p.x_air) * math.cos(w * tau), rel=1e-9)
+    assert model.v == pytest.approx((x_eq - p.x_air) * w * math.sin(w * tau), rel=1e-9)
+    model.advance(1.0, P_OPEN, P_UP)
+    assert names(model) == ["left_seat", "oil_reached", "full_stroke"]
+    assert model.event_time("oil_reached") == pytest.approx(t1, rel=1e-10, abs=0.0)
+    assert model.event_time("full_stroke") == pytest.approx(t2, rel=1e-10, abs=0.0)
+
+
+# =====================================================================================
+# 3. Quadratic damping closed form (k = 0, oil from the seat)
+# =====================================================================================
+
+def _ln_cosh(z):
+    return z + math.log1p(math.exp(-2.0 * z)) - math.log(2.0)
+
+
+@pytest.mark.parametrize("d_orifice, h, t_check", [
+    (20e-3, 5e-6, None),      # mild damping: check the whole stroke and its end time
+    (4e-3, 1e-6, 0.02),       # the reference orifice (c_oil ~ 2.8e6 N s2/m2): stiff start
+])
+def test_oil_phase_matches_quadratic_damping_closed_form(d_orifice, h, t_check):
+    """m x'' + c x'^2 = F: v = sqrt(F/c) tanh(t sqrt(F c)/m), x = m/c ln cosh(...)."""
+    p = reference().with_changes(k=0.0, x_air=0.0, d_orifice=d_orifice, h=h)
+    c = p.c_oil
+    force = net_force(p, P_OPEN)              # g and f folded in; k x_c = 0
+    assert force > 0.0 and c > 0.0
+    v_term, tau = math.sqrt(force / c), p.m / math.sqrt(force * c)
+    u = c * p.x_stroke / p.m                  # x_stroke = m/c ln cosh(t/tau)
+    t_full = tau * (u + math.log1p(math.sqrt(-math.expm1(-2.0 * u))))
+    end = t_full if t_check is None else t_check
+    assert end <= t_full
+
+    model = ValveModel(p)
+    for i in range(1, 26):
+        t = end * i / 26.0
+        model.advance(t, P_OPEN, P_UP)
+        assert model.phase == OIL_PHASE
+        assert model.x == pytest.approx(p.m / c * _ln_cosh(t / tau), rel=1e-8, abs=0.0)
+        assert model.v == pytest.approx(v_term * math.tanh(t / tau), rel=1e-8, abs=0.0)
+    if t_check is None:
+        model.advance(2.0 * t_full, P_OPEN, P_UP)
+        assert names(model) == ["left_seat", "full_stroke"]
+        assert model.event_time("full_stroke") == pytest.approx(t_full, rel=1e-9, abs=0.0)
+
+
+# =====================================================================================
+# 4. Exact events, velocity reset, bounds, no drift
+# =====================================================================================
+
+def _reference_run(h, t_end=0.4):
+    model = ValveModel(reference().with_changes(h=h))
+    model.advance(t_end, reference_rise(), P_UP)
+    return model
+
+
+def test_event_times_do_not_depend_on_the_step():
+    coarse, fine = _reference_run(1e-5), _reference_run(2e-6)
+    assert names(coarse) == names(fine) == ["left_seat", "oil_reached", "full_stroke"]
+    for a, b in zip(times(coarse), times(fine)):
+        assert abs(a - b) < 1e-9, (a, b)
+    # the step sequence does not leave a trace on the event times beyond RK4's accuracy
+    assert times(coarse)[0] < times(coarse)[1] < times(coarse)[2]
+
+
+def test_oil_switch_is_exactly_at_x_air_with_velocity_reset():
+    p = reference()
+    t_oil = _reference_run(p.h, 0.2).event_time("oil_reached")
+    before = ValveModel(p)
+    before.advance(t_oil - 1e-7, reference_rise(), P_UP)
+    assert before.phase == AIR_PHASE
+    assert before.v > 0.5                           # arriving fast (Table 2: ~1.3 m/s)
+    assert before.x < p.x_air
+
+    delta = 1e-10
+    after = ValveModel(p)
+    after.advance(t_oil + delta, reference_rise(), P_UP)
+    assert after.event_time("oil_reached") == pytest.approx(t_oil, abs=1e-13)
+    assert after.phase == OIL_PHASE
+    # restarted from rest at x_air: x - x_air ~ a delta^2 / 2, v ~ a delta (a < 1e4 m/s2)
+    assert 0.0 <= after.x - p.x_air < 1e-15
+    assert 0.0 <= after.v < 1e4 * delta
+
+
+def test_position_stays_within_stroke_and_full_open_is_exact():
+    p = reference()
+    model = ValveModel(p)
+    rise = reference_rise()
+    phases = []
+    t = 0.0
+    for _ in range(1000):
+        t += 4e-4
+        model.advance(t, rise, P_UP)
+        assert 0.0 <= model.x <= p.x_stroke
+        if model.event_time("oil_reached") is not None and model.event_time("seated") is None:
+            assert model.x >= p.x_air
+        if not phases or phases[-1] != model.phase:
+            phases.append(model.phase)
+    assert phases == [SEATED, AIR_PHASE, OIL_PHASE, FULLY_OPEN]
+    assert model.x == p.x_stroke and model.v == 0.0
+    # closing, through the oil and the air region down to the seat
+    for _ in range(1000):
+        t += 1e-3
+        model.advance(t, P_AMB, P_UP)
+        assert 0.0 <= model.x <= p.x_stroke
+    assert names(model)[-1] == "seated"
+    assert (model.x, model.v, model.phase) == (0.0, 0.0, SEATED)
+
+
+def _odd_schedule(t_end):
+    """Non-multiples of h, a burst of 1e-9 s steps, irregular steps, then one huge step."""
+    out, t = [], 0.0
+    for step in (0.0123456789, 3.3e-6, 7.77e-7):
+        t += step
+        out.append(t)
+    for _ in range(300):
+        t += 1e-9
+        out.append(t)
+    i = 0
+    while t < 0.09:
+        i += 1
+        t += 1.0e-3 * (1.0 + 0.618 * math.sin(i)) + 1.7e-7
+        out.append(t)
+    for _ in range(200):                  # tiny steps in the oil phase
+        t += 1e-9
+        out.append(t)
+    out.append(t_end)
+    return out
+
+
+@pytest.mark.parametrize("t_end", [0.2, 0.5])   # mid oil phase / fully open
+def test_many_odd_advance_calls_equal_one_call(t_end):
+    rise = reference_rise()
+    one = ValveModel()
+    one.advance(t_end, rise, P_UP)
+    many = ValveModel()
+    for t in _odd_schedule(t_end):
+        many.advance(t, rise, P_UP)
+        assert many.t == t                      # the end time is the requested one exactly
+    assert names(many) == names(one)
+    for a, b in zip(times(many), times(one)):
+        assert abs(a - b) < 1e-9
+    if t_end == 0.5:
+        assert (many.x, many.v, many.direction) == (one.x, one.v, one.direction)
+        assert many.x == one.params.x_stroke
+    else:
+        assert many.phase == one.phase == OIL_PHASE
+        assert many.x == pytest.approx(one.x, rel=1e-9)
+        assert many.v == pytest.approx(one.v, rel=1e-6)
+
+
+def test_split_advance_is_round_off_exact_where_rk4_is_exact():
+    """k = 0, no oil, held force: x = F t^2 / (2 m) is integrated exactly by RK4, so any
+    split of the interval must give the same state to round-off."""
+    p = reference().with_changes(k=0.0, x_air=1.0, x_stroke=1.0, h=1e-4)
+    force = net_force(p, P_OPEN)
+    acc = force / p.m
+    t_end = 0.0123456789
+    one = ValveModel(p)
+    one.advance(t_end, P_OPEN, P_UP)
+    many = ValveModel(p)
+    t = 0.0
+    for step in [3.3e-7, 1e-9, 1e-9, 2.5e-4, 1.1e-3, 7.7e-5] + [1e-9] * 50:
+        t += step
+        many.advance(t, P_OPEN, P_UP)
+    many.advance(t_end, P_OPEN, P_UP)
+    assert many.t == one.t == t_end
+    assert one.x == pytest.approx(0.5 * acc * t_end ** 2, rel=1e-12)
+    assert one.v == pytest.approx(acc * t_end, rel=1e-12)
+    assert many.x == pytest.approx(one.x, rel=1e-12)
+    assert many.v == pytest.approx(one.v, rel=1e-12)
+    t_full = math.sqrt(2.0 * p.x_stroke / acc)
+    one.advance(1.0, P_OPEN, P_UP)
+    assert one.event_time("full_stroke") == pytest.approx(t_full, rel=1e-12)
+
+
+def test_time_does_not_drift_over_many_steps():
+    model = ValveModel()
+    for i in range(1, 2001):
+        t_end = i * 1e-4 / 3.0           # not representable sums; each end time is exact
+        model.advance(t_end, P_AMB, P_UP)
+        assert model.t == t_end
+    moving = _moving_model()
+    for i in range(1, 101):              # even steps below the internal 1e-12 s sliver
+        t_end = 0.07 + i * 1e-13
+        moving.advance(t_end, reference_rise(), P_UP)
+        assert moving.t == t_end
+
+
+# =====================================================================================
+# 5. Seated, crack, held at full stroke, leaving it
+# =====================================================================================
+
+@pytest.mark.parametrize("p_command", [P_AMB, 10e5, P_AMB + CRACK_PRESSURE_GAUGE - 1.0])
+def test_stays_seated_below_crack(p_command):
+    model = ValveModel()
+    for t in (1e-3, 0.1, 0.1 + 1e-9, 2.0):
+        model.advance(t, p_command, P_UP)
+        assert (model.x, model.v, model.direction, model.phase) == (0.0, 0.0, 0, SEATED)
+    assert model.events == []
+
+
+def test_stays_seated_under_a_rise_that_ends_below_crack():
+    rise = FirstOrderRise(p_supply=P_AMB + CRACK_PRESSURE_GAUGE - 5.0, tau=0.05)
+    model = ValveModel()
+    model.advance(1.0, rise, P_UP)
+    assert (model.x, model.v, model.phase, model.events) == (0.0, 0.0, SEATED, [])
+
+
+def test_just_above_crack_it_moves_and_stops_where_friction_holds_it():
+    p = reference()
+    model = ValveModel(p)
+    model.advance(0.05, P_AMB + CRACK_PRESSURE_GAUGE + 1.0, P_UP)   # net 1 Pa * A_piston
+    assert names(model) == ["left_seat", "stopped"]
+    assert 0.0 < model.x < 1e-6 and model.v == 0.0
+    model.advance(0.5, P_AMB + CRACK_PRESSURE_GAUGE + 1.0, P_UP)
+    assert names(model) == ["left_seat", "stopped"]                 # friction holds it
+
+
+@pytest.mark.parametrize("p_upstream", [P_UP, 3e5])
+def test_left_seat_time_is_the_crack_pressure_crossing(p_upstream):
+    p = reference()
+    rise = reference_rise()
+    crack = p.crack_pressure_gauge(p_upstream)
+    model = ValveModel(p)
+    model.advance(0.3, rise, p_upstream)
+    t_left = model.event_time("left_seat")
+    assert names(model)[0] == "left_seat"
+    assert rise(t_left) - p.p_ambient == pytest.approx(crack, rel=1e-6)
+    assert t_left == pytest.approx(rise.time_at(p.p_ambient + crack), rel=1e-9)
+
+
+def _pressure_to_leave_full_stroke(p, p_upstream=P_UP):
+    """Command pressure (abs) at which the net pull at x_stroke equals the friction f."""
+    return p.p_ambient + ((p_upstream - p.p_ambient) * p.A_poppet + p.m * p.g
+                          + p.k * (p.x_c + p.x_stroke) - p.f) / p.A_piston
+
+
+def _fully_open():
+    model = ValveModel()
+    model.advance(0.6, P_OPEN, P_UP)                 # opening takes ~0.33 s at 29 bar gauge
+    assert model.phase == FULLY_OPEN
+    return model
+
+
+def test_held_at_full_stroke_while_friction_holds_then_leaves():
+    p = reference()
+    p_leave = _pressure_to_leave_full_stroke(p)
+    model = _fully_open()
+    n_events = len(model.events)
+    t = model.t
+    # open force, zero net, and a net pull 10 Pa * A_piston (0.08 N) short of f
+    for p_c in (P_OPEN, p_leave + p.f / p.A_piston, p_leave + 10.0):
+        t += 0.05
+        model.advance(t, p_c, P_UP)
+        assert (model.x, model.v, model.phase) == (p.x_stroke, 0.0, FULLY_OPEN)
+    assert len(model.events) == n_events
+    t += 0.05
+    model.advance(t, p_leave - 10.0, P_UP)               # 0.08 N beyond f: it moves down
+    assert names(model)[n_events] == "left_full_stroke"
+    assert model.x < p.x_stroke
+    # and a full release closes the valve onto the seat
+    model.advance(t + 1.0, P_AMB, P_UP)
+    assert names(model)[-1] == "seated"
+    assert (model.x, model.v, model.phase) == (0.0, 0.0, SEATED)
+
+
+def test_left_full_stroke_time_is_where_the_pull_exceeds_friction():
+    p = reference()
+    p_leave = _pressure_to_leave_full_stroke(p)
+    model = _fully_open()
+    t0 = model.t
+    fall = FirstOrderRise(p_supply=P_AMB, tau=0.05, p_initial=P_OPEN, t_start=t0)
+    model.advance(t0 + 0.3, fall, P_UP)
+    t_leave = model.event_time("left_full_stroke")
+    expected = t0 - fall.tau * math.log((fall.p_supply - p_leave)
+                                        / (fall.p_supply - fall.p_initial))
+    assert t_leave == pytest.approx(expected, abs=1e-12)
+    assert fall(t_leave) == pytest.approx(p_leave, rel=1e-9)
+
+
+# =====================================================================================
+# 6. Bad input
+# =====================================================================================
+
+def _moving_model():
+    model = ValveModel()
+    model.advance(0.07, reference_rise(), P_UP)
+    assert model.phase == AIR_PHASE and model.v > 0.0
+    return model
+
+
+@pytest.mark.parametrize("kwargs, quantity", [
+    ({"p_command": float("nan"), "p_upstream": P_UP}, "p_command"),
+    ({"p_command": -1.0, "p_upstream": P_UP}, "p_command"),
+    ({"p_command": "abc", "p_upstream": P_UP}, "p_command"),
+    ({"p_command": P_OPEN, "p_upstream": float("nan")}, "p_upstream"),
+    ({"p_command": P_OPEN, "p_upstream": -5.0}, "p_upstream"),
+    ({"p_command": P_OPEN, "p_upstream": float("inf")}, "p_upstream"),
+    ({"p_command": lambda t: float("nan"), "p_upstream": P_UP}, "p_command"),
+    ({"p_command": lambda t: -1.0 if t > 0.075 else P_OPEN, "p_upstream": P_UP}, "p_command"),
+    ({"p_command": P_OPEN, "p_upstream": lambda t: -1.0}, "p_upstream"),
+    # bad only inside the interval, fine at both ends
+    ({"p_command": lambda t: -1.0 if 0.072 < t < 0.075 else P_OPEN, "p_upstream": P_UP},
+     "p_command"),
+    ({"p_command": P_OPEN, "p_upstream": lambda t: float("nan") if 0.072 < t < 0.075 else P_UP},
+     "p_upstream"),
+    # bad after the oil_reached event (t ~ 0.0755 s at 30 bar) inside the interval: the
+    # event already recorded must be rolled back with the state
+    ({"p_command": lambda t: float("nan") if 0.0830 < t < 0.0835 else P_OPEN,
+      "p_upstream": P_UP}, "p_command"),
+])
+def test_bad_pressure_raises_naming_it_and_keeps_state(kwargs, quantity):
+    model = _moving_model()
+    before = model.get_state()
+    with pytest.raises(ValueError, match=quantity):
+        model.advance(0.085, **kwargs)
+    assert model.get_state() == before
+
+
+def test_bad_history_inside_the_interval_is_rejected_while_seated():
+    model = ValveModel()
+    nan_inside = lambda t: float("nan") if 0.01 < t < 0.02 else P_AMB  # noqa: E731
+    with pytest.raises(ValueError, match="p_command"):
+        model.advance(0.03, nan_inside, P_UP)
+    assert (model.t, model.x, model.v, model.events) == (0.0, 0.0, 0.0, [])
+
+
+@pytest.mark.parametrize("t_end", [0.07 - 1e-6, 0.0, -1.0, float("nan"), float("inf")])
+def test_end_time_before_now_raises_and_keeps_state(t_end):
+    model = _moving_model()
+    before = model.get_state()
+    with pytest.raises(ValueError, match="t_end"):
+        model.advance(t_end, P_OPEN, P_UP)
+    assert model.get_state() == before
+    model.advance(0.07, P_OPEN, P_UP)               # the current time itself is fine
+    assert model.get_state() == before
+
+
+@pytest.mark.parametrize("changes, quantity", [
+    ({"m": -1.0}, "m"),
+    ({"m": float("nan")}, "m"),
+    ({"C_d": 2.0}, "C_d"),
+    ({"k": -1.0}, "k"),
+    ({"f": -38.0}, "f"),
+    ({"rho_oil": -1.0}, "rho_oil"),
+    ({"h": 0.0}, "h"),
+    ({"x_stroke": 0.0}, "x_stroke"),
+    ({"d_orifice": 0.0}, "d_orifice"),
+    ({"A_stem": 0.007853981633974483}, "A_stem"),      # == A_piston
+    ({"A_stem": 0.01}, "A_stem"),                      # > A_piston
+    ({"A_piston1": 0.009}, "A_piston1"),               # > A_piston
+    ({"no_such_thing": 1.0}, "no_such_thing"),
+])
+def test_bad_parameters_raise_naming_them(changes, quantity):
+    with pytest.raises(ValueError, match=quantity):
+        reference().with_changes(**changes)
+
+
+def test_bad_command_curve_raises():
+    with pytest.raises(ValueError, match="tau"):
+        FirstOrderRise(p_supply=40e5, tau=0.0)
+    with pytest.raises(ValueError, match="p_supply"):
+        FirstOrderRise(p_supply=float("nan"), tau=0.1)
+
+
+# =====================================================================================
+# 7. Eq. 8 and the crack pressure
+# =====================================================================================
+
+def test_c_oil_eq8_by_hand():
+    p = reference()
+    a_or = math.pi * 0.004 ** 2 / 4.0
+    by_hand = 1960.0 * p.A_piston1 / 2.0 * ((p.A_piston - p.A_stem) / (0.9 * a_or)) ** 2
+    assert p.c_oil == pytest.approx(by_hand, rel=1e-13)
+    # the same from Eqs. (2), (6), (7): (p_oil - p_amb) A_piston1 = c_oil v^2
+    v = 0.08
+    q = (p.A_piston - p.A_stem) * v                                       # Eq. (6)
+    dp = p.rho_oil / 2.0 * (q / (p.C_d * p.orifice_area)) ** 2            # Eq. (2)
+    assert dp * p.A_piston1 == pytest.approx(p.c_oil * v ** 2, rel=1e-13)
+    # scaling: c ~ rho, c ~ d^-4
+    assert reference().with_changes(d_orifice=2e-3).c_oil == pytest.approx(16 * p.c_oil,
+                                                                           rel=1e-13)
+    assert reference().with_changes(rho_oil=980.0).c_oil == pytest.approx(p.c_oil / 2,
+                                                                         rel=1e-13)
+    assert oil_damping_coefficient(1000.0, 2.0, 3.0, 1.0, 0.5, 2.0) == 4000.0
+
+
+def test_crack_pressure_of_the_reference_is_the_papers_18_32_bar():
+    p = reference()
+    assert CRACK_PRESSURE_GAUGE == 18.32e5
+    assert p.crack_pressure_gauge() == pytest.approx(18.32e5, rel=1e-12)
+    # Eq. (12) by hand: F = 0 at the crack pressure
+    by_hand = (4e5 * p.A_poppet + 38.0 + p.m * 9.80665 + 77_000.0 * p.x_c) / p.A_piston
+    assert by_hand == pytest.approx(18.32e5, rel=1e-12)
+    assert net_force(p, P_AMB + 18.32e5) == pytest.approx(0.0, abs=1e-6)
+    x_c = spring_precompression_for_crack(p.m, p.k, p.f, p.A_piston, p.A_poppet, p.g)
+    assert x_c == pytest.approx(p.x_c, rel=1e-12)
