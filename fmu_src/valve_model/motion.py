@@ -36,7 +36,7 @@ SEATED, AIR_PHASE, OIL_PHASE, FULLY_OPEN = 0, 1, 2, 3
 PHASE_NAMES = {SEATED: "seated", AIR_PHASE: "air-controlled", OIL_PHASE: "oil-controlled",
                FULLY_OPEN: "fully open"}
 
-# Event names recorded in ValveModel.events as (time, name).
+# Event names recorded in ValveModel.events as (time s, name, velocity just before, m/s).
 LEFT_SEAT, OIL_REACHED, FULL_STROKE = "left_seat", "oil_reached", "full_stroke"
 SEAT_REACHED, LEFT_FULL_STROKE, STOPPED, STARTED, AIR_REGION = (
     "seated", "left_full_stroke", "stopped", "started", "air_region")
@@ -73,7 +73,7 @@ class ValveModel:
         self.x = 0.0          # m, displacement from the seat
         self.v = 0.0          # m/s, upward positive
         self.direction = 0    # 0 at rest, +1 opening, -1 closing
-        self.events = []      # [(time s, event name)]
+        self.events = []      # [(time s, event name, velocity just before the event m/s)]
 
     # --- state --------------------------------------------------------------------------
     @property
@@ -103,9 +103,16 @@ class ValveModel:
 
     def event_time(self, name):
         """Time of the first event called ``name``, or None."""
-        for time, event in self.events:
+        for time, event, _ in self.events:
             if event == name:
                 return time
+        return None
+
+    def event_velocity(self, name):
+        """Velocity (m/s) just before the first event called ``name`` (the arrival speed), or None."""
+        for _, event, velocity in self.events:
+            if event == name:
+                return velocity
         return None
 
     # --- forces -------------------------------------------------------------------------
@@ -167,10 +174,9 @@ class ValveModel:
         sliver = 1e-12 * max(1.0, abs(t_end))
         events = self.events
         t, x, v, d = self.t, self.x, self.v, self.direction
-        while t_end - t > sliver:
-            step = min(h, t_end - t)
-            if t_end - (t + step) <= sliver:
-                step = t_end - t
+        while t < t_end:
+            remaining = t_end - t
+            step = remaining if remaining - h <= sliver else h  # no sliver of a step at the end
             if d == 0:  # at rest: seated, at full stroke, or stopped mid-stroke
                 self.x = x
                 d = self._break_away(drive(t) - k * x)
@@ -180,18 +186,18 @@ class ValveModel:
                         break
                     d_end = self._break_away(drive(t + step) - k * x)
                     if d_end == 0:
-                        t += step
+                        t = t_end if step == remaining else t + step
                         continue
                     threshold = f * d_end
                     g = lambda s: drive(t + s) - k * x - threshold  # noqa: E731
                     t += find_root(g, 0.0, step, g(0.0), g(step))
                     d = d_end
                 if x <= 0.0:
-                    events.append((t, LEFT_SEAT))
+                    events.append((t, LEFT_SEAT, 0.0))
                 elif x >= x_stroke:
-                    events.append((t, LEFT_FULL_STROKE))
+                    events.append((t, LEFT_FULL_STROKE, 0.0))
                 elif not (events and events[-1][0] == t):  # not the restart after a reset
-                    events.append((t, STARTED))
+                    events.append((t, STARTED, 0.0))
                 continue
             # moving in direction d: damping and the next boundary are fixed for the step
             if d > 0:
@@ -201,6 +207,10 @@ class ValveModel:
                 c = c_oil if (has_oil and x > x_air) else 0.0
                 bound = x_air if (has_oil and x > x_air and x_air > 0.0) else 0.0
             friction = f * d
+            if c > 0.0:  # keep |h da/dv| = 2 c |v| h / m <= 1, inside RK4's stability region
+                stiff = 2.0 * c * abs(v) * inv_m * step
+                if stiff > 1.0:
+                    step /= stiff
 
             def accel(tt, xx, vv):  # Eq. (14) with Coulomb friction
                 return (drive(tt) - k * xx - c * vv * abs(vv) - friction) * inv_m
@@ -216,11 +226,11 @@ class ValveModel:
                     if v1 * d > 0.0:
                         t, x, v = t + h_retry, x1, v1
                         continue
-                t += step
+                t = t_end if step == remaining else t + step
                 d = 0
                 continue
             if not (crosses or reverses):
-                t, x, v = t + step, x1, v1
+                t, x, v = (t_end if step == remaining else t + step), x1, v1
                 continue
             s_event, kind = step, None
             if crosses:
@@ -235,17 +245,17 @@ class ValveModel:
             t += s_event
             if kind == "velocity":
                 x, v, d = min(max(x_e, 0.0), x_stroke), 0.0, 0
-                events.append((t, STOPPED))
+                events.append((t, STOPPED, v_e))
             elif d > 0 and bound == x_stroke:
                 x, v, d = x_stroke, 0.0, 0
-                events.append((t, FULL_STROKE))
+                events.append((t, FULL_STROKE, v_e))
             elif d > 0:  # oil meets the top wall: v = 0 at the onset of phase 2 (paper)
                 x, v, d = x_air, 0.0, 0
-                events.append((t, OIL_REACHED))
+                events.append((t, OIL_REACHED, v_e))
             elif bound == 0.0:
                 x, v, d = 0.0, 0.0, 0
-                events.append((t, SEAT_REACHED))
+                events.append((t, SEAT_REACHED, v_e))
             else:
                 x, v = x_air, v_e
-                events.append((t, AIR_REGION))
+                events.append((t, AIR_REGION, v_e))
         self.t, self.x, self.v, self.direction = t, x, v, d

@@ -7,7 +7,7 @@ the model the command-pressure history as a function of time (used by the calibr
 
 import numpy as np
 
-from valve_model import ValveModel
+from valve_model import FULLY_OPEN, ValveModel
 
 from .metrics import Trajectory
 
@@ -48,15 +48,23 @@ def run_sampled(params, p_command, p_upstream, stop_time, step):
     return _trajectory(rows, params, "plain model, held inputs"), model
 
 
-def run_continuous(params, p_command, p_upstream, stop_time, step):
-    """Plain model with the pressure histories applied continuously; samples every ``step``."""
+def run_continuous(params, p_command, p_upstream, stop_time, step, until_open=False):
+    """Plain model with the pressure histories applied continuously; samples every ``step``.
+
+    With ``until_open`` the run ends two samples after the poppet reaches full stroke.
+    """
     model = ValveModel(params)
     grid = communication_grid(stop_time, step)
     pc = p_command if callable(p_command) else (lambda t: p_command)
     pu = p_upstream if callable(p_upstream) else (lambda t: p_upstream)
     rows = []
+    after_open = 0
     for t_next in grid[1:]:
         _record(model, pc(model.t), pu(model.t), rows)
         model.advance(t_next, p_command, p_upstream)
+        if until_open and model.phase == FULLY_OPEN:
+            after_open += 1
+            if after_open > 2:
+                break
     _record(model, pc(model.t), pu(model.t), rows)
     return _trajectory(rows, params, "plain model, continuous inputs"), model
