@@ -40,10 +40,16 @@ reported to the master as ``fmi2Discard`` from ``doStep``:
   A_stem < A_piston): logged when set (range of the single quantity) and when
   initialization ends (the full check); then every ``doStep`` returns ``fmi2Discard``
   until ``fmi2Reset`` or a successful ``fmi2SetFMUstate``;
-- misuse (setting a fixed parameter after initialization, setting an output, a
-  ``doStep`` whose start time is not the FMU's time, a malformed FMU state): logged, the
-  request is ignored, and the next ``doStep`` returns ``fmi2Discard`` where the state can
-  no longer be trusted to be what the master believes.
+- a ``doStep`` whose start time is not the FMU's time (1e-9 relative): that ``doStep``
+  returns ``fmi2Discard``, nothing changes;
+- a request that has to be ignored (setting a fixed parameter after initialization,
+  setting an output or ``c_oil``, an unknown value reference, a state that cannot be
+  restored): logged, ignored, and then, as after an invalid parameter, every ``doStep``
+  returns ``fmi2Discard``, because the master's idea of the FMU is no longer true.
+
+fmpy reads ``fmi2Discard`` with ``fmi2Terminated`` as the end of the run and returns the
+samples so far without raising (``fmpy simulate`` exits 0); ``valve_tools.fmu_run``
+checks the end time and the messages and raises.
 
 FMU state
 ---------
@@ -53,15 +59,16 @@ events). ``fmi2Reset`` re-runs ``__init__``, which is cheap and gives the defaul
 """
 
 import math
+import os
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
 from valve_model import (INPUT_SPECS, SEATED, SPECS, STANDARD_UPSTREAM_PRESSURE, ValveModel,
-                         ValveParameters)
+                         ValveParameters, load_calibration)
 
-_DEFAULTS = ValveParameters.reference().as_dict()  # read once per process
-PARAMETER_NAMES = tuple(_DEFAULTS)
+PARAMETER_NAMES = tuple(SPECS)
+_DEFAULTS_CACHE = {}  # calibration file -> (defaults, error)
 INPUT_NAMES = ("p_command", "p_upstream")
 OUTPUT_DESCRIPTIONS = {
     "x": "Displacement of the poppet from the seat",
@@ -83,13 +90,15 @@ class PoppetValve(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self._params = dict(_DEFAULTS)
+        defaults, self._error = _defaults(self.resources)  # error: every doStep discards
+        self._params = dict(defaults)
         self._inputs = {"p_command": self._params["p_ambient"],
                         "p_upstream": STANDARD_UPSTREAM_PRESSURE}
         self._outputs = {"x": 0.0, "v": 0.0, "phase": SEATED, "opening": 0.0}
         self._start_time = 0.0
         self._model = None   # built at the end of initialization
-        self._error = None   # message of a problem that makes every doStep discard
+        if self._error:
+            self._log_error(self._error)
 
         for name in PARAMETER_NAMES:
             self.register_variable(Real(
@@ -190,7 +199,7 @@ class PoppetValve(Fmi2Slave):
             return self._model.params.c_oil
         try:
             return ValveParameters(**self._params).c_oil
-        except (ValueError, ArithmeticError) as exc:
+        except Exception as exc:
             self._log_error(f"c_oil cannot be computed: {exc}")
             return math.nan
 
@@ -205,10 +214,14 @@ class PoppetValve(Fmi2Slave):
             params = ValveParameters(**self._params)
             if not math.isfinite(self._start_time):
                 raise ValueError(f"start time = {self._start_time!r} s is not finite")
+            model = ValveModel(params, t0=self._start_time)
         except (ValueError, ArithmeticError) as exc:
             self._fail(f"invalid parameters: {exc}")
             return
-        self._model = ValveModel(params, t0=self._start_time)
+        except Exception as exc:  # an escaping exception would be fmi2Fatal
+            self._fail(f"initialization failed: {exc!r}")
+            return
+        self._model = model
         self._publish()
 
     def do_step(self, current_time, step_size):
@@ -254,8 +267,10 @@ class PoppetValve(Fmi2Slave):
 
     def _set_fmu_state(self, state):
         try:
+            if "invalid" in state:
+                raise ValueError(state["invalid"])
             if state.get("version") != _STATE_VERSION:
-                raise ValueError(f"unknown FMU state {state.get('invalid', state)!r:.200}")
+                raise ValueError(f"not a state of this FMU (version {state.get('version')!r})")
             params = {name: float(state["parameters"][name]) for name in PARAMETER_NAMES}
             inputs = {name: float(state["inputs"][name]) for name in INPUT_NAMES}
             model = None
@@ -265,11 +280,12 @@ class PoppetValve(Fmi2Slave):
             error = state["error"]
             start_time = float(state["start_time"])
         except Exception as exc:
-            self._fail(f"fmi2SetFMUstate: the state cannot be restored ({exc!r}); "
+            self._fail(f"fmi2SetFMUstate: the state cannot be restored ({exc}); "
                        f"the FMU kept its previous state")
             return
-        self._params, self._inputs, self._start_time = params, inputs, start_time
-        self._model, self._error = model, error
+        self._params.update(params)  # in place: the getters hold these dicts
+        self._inputs.update(inputs)
+        self._start_time, self._model, self._error = start_time, model, error
         if model is not None:
             self._publish()
         else:
@@ -280,7 +296,7 @@ class PoppetValve(Fmi2Slave):
         try:
             return Fmi2Slave._fmu_state_from_bytes(state)
         except Exception as exc:  # reported by _set_fmu_state, which can log
-            return {"invalid": f"serialized FMU state not readable: {exc!r}"}
+            return {"invalid": f"the serialized FMU state is not readable: {exc}"}
 
     # --- errors -------------------------------------------------------------------------------
     def _log_error(self, message):
@@ -291,6 +307,26 @@ class PoppetValve(Fmi2Slave):
         self._log_error(message)
         if self._error is None:
             self._error = message
+
+
+def _defaults(resources):
+    """Parameter defaults from the calibration file bundled next to this script.
+
+    Read from this FMU's own ``resources/`` and not through ``valve_model``'s default
+    path: the host may hold a ``valve_model`` imported earlier, from another folder (or
+    from an extraction of this FMU that has been deleted since; pythonfmu compiles the
+    slave script afresh for every instance, but its imports come from ``sys.modules``).
+    An exception here would crash the host (pythonfmu 0.7.0), hence the error value.
+    """
+    path = os.path.join(resources or "", "valve_model", "reference_calibration.json")
+    if path not in _DEFAULTS_CACHE:
+        try:
+            calibration = load_calibration(path) if os.path.isfile(path) else load_calibration()
+            _DEFAULTS_CACHE[path] = (ValveParameters.reference(calibration).as_dict(), None)
+        except Exception as exc:
+            return ({name: math.nan for name in PARAMETER_NAMES},
+                    f"the reference calibration {path} cannot be read: {exc!r}")
+    return _DEFAULTS_CACHE[path]
 
 
 def _as_float(value):
