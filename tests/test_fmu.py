@@ -1,0 +1,277 @@
+"""The built FMU: description, bundling, agreement with the plain model, errors, state.
+
+The FMU is built once per session (``conftest.valve_fmu``). The comparison with the plain
+model runs the FMU in a fresh process, so that its ``valve_model`` is the bundled copy and
+not the one this process imported (modules are cached by name).
+"""
+
+import json
+import math
+import os
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from valve_model import (AIR_PHASE, FULLY_OPEN, INPUT_SPECS, OIL_PHASE, SEATED, SPECS,
+                         FirstOrderRise, ValveParameters, load_calibration)
+from valve_tools import fmu_run, plain
+from valve_tools.fmu_run import FmuInstance, FmuRunError
+
+REFERENCE = ValveParameters.reference()
+HIGH_COMMAND = 30e5  # Pa absolute, held: well above the crack pressure
+
+
+def reference_rise():
+    curve = dict(load_calibration()["command_pressure"])
+    assert curve.pop("model") == "first_order_rise"
+    return FirstOrderRise(**curve)
+
+
+def assert_same_run(fmu_traj, plain_traj, rel=1e-12, abs_=1e-15):
+    np.testing.assert_array_equal(fmu_traj.time, plain_traj.time)
+    np.testing.assert_allclose(fmu_traj.x, plain_traj.x, rtol=rel, atol=abs_)
+    np.testing.assert_allclose(fmu_traj.v, plain_traj.v, rtol=rel, atol=abs_)
+    np.testing.assert_array_equal(fmu_traj.phase, plain_traj.phase)
+
+
+def state_json(fmu):
+    state = fmu.get_state()
+    try:
+        return json.loads(fmu.serialize(state))
+    finally:
+        fmu.free_state(state)
+
+
+# --- description and bundling ------------------------------------------------------------
+def test_fmpy_validate_is_clean(valve_fmu):
+    from fmpy.validation import validate_fmu
+    assert validate_fmu(str(valve_fmu)) == []
+
+
+def test_description_has_units_bounds_and_exact_defaults(valve_fmu):
+    root = ET.fromstring(zipfile.ZipFile(valve_fmu).read("modelDescription.xml"))
+    units = {u.get("name"): u for u in root.find("UnitDefinitions")}
+    assert units["Pa"].find("DisplayUnit").attrib == {"name": "bar", "factor": "1e-05"}
+    assert units["m"].find("DisplayUnit").attrib == {"name": "mm", "factor": "1000.0"}
+    cosim = root.find("CoSimulation").attrib
+    assert cosim["canGetAndSetFMUstate"] == cosim["canSerializeFMUstate"] == "true"
+    variables = {v.get("name"): v for v in root.find("ModelVariables")}
+    for name, spec in SPECS.items():
+        var = variables[name]
+        real = var.find("Real")
+        assert (var.get("causality"), var.get("variability")) == ("parameter", "fixed")
+        assert real.get("unit") == spec.unit and var.get("description") == spec.description
+        assert real.get("displayUnit", "") == spec.display_unit
+        assert (float(real.get("min")), float(real.get("max"))) == (spec.minimum, spec.maximum)
+        assert float(real.get("start")) == getattr(REFERENCE, name)  # round-trip exact
+    for name, spec in INPUT_SPECS.items():
+        assert variables[name].get("causality") == "input"
+        assert variables[name].find("Real").get("unit") == "Pa"
+    assert float(variables["p_command"].find("Real").get("start")) == REFERENCE.p_ambient
+    assert float(variables["p_upstream"].find("Real").get("start")) == 5e5
+    assert variables["phase"].find("Integer") is not None
+    assert variables["opening"].find("Real").get("unit") == "1"
+    assert variables["c_oil"].get("causality") == "calculatedParameter"
+    index = {v.get("name"): str(i) for i, v in enumerate(root.find("ModelVariables"), 1)}
+    outputs = root.find("ModelStructure/Outputs")
+    assert {u.get("index"): u.get("dependencies") for u in outputs} == {
+        index[n]: "" for n in ("x", "v", "phase", "opening")}
+    initial = {u.get("index") for u in root.find("ModelStructure/InitialUnknowns")}
+    assert initial == {index[n] for n in ("x", "v", "phase", "opening", "c_oil")}
+    experiment = root.find("DefaultExperiment").attrib
+    assert float(experiment["stopTime"]) > 0 and float(experiment["stepSize"]) > 0
+
+
+def test_bundle_holds_model_package_without_caches(valve_fmu):
+    names = zipfile.ZipFile(valve_fmu).namelist()
+    for required in ("resources/poppet_valve.py", "resources/valve_model/__init__.py",
+                     "resources/valve_model/motion.py",
+                     "resources/valve_model/reference_calibration.json",
+                     "binaries/linux64/PoppetValve.so"):
+        assert required in names
+    assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
+
+
+def test_fmpy_cli_simulate_without_arguments(valve_fmu, tmp_path):
+    env = dict(os.environ, MPLBACKEND="Agg")
+    proc = subprocess.run([sys.executable, "-m", "fmpy", "simulate", str(valve_fmu)],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+# --- agreement with the plain model --------------------------------------------------------
+def test_fresh_process_run_uses_bundled_modules_and_matches_plain_model(valve_fmu):
+    rise = reference_rise()
+    traj = fmu_run.simulate(valve_fmu, rise, 5e5, stop_time=0.5, output_interval=1e-4,
+                            start_values={"d_orifice": 4e-3}, fresh_process=True)
+    assert traj.extra["preloaded"] == []
+    modules = traj.extra["modules"]
+    slave = Path(modules["poppet_valve"])
+    package = Path(modules["valve_model"])
+    assert slave.name == "poppet_valve.py" and slave.parent.name == "resources"
+    assert package.name == "__init__.py" and package.parent.name == "valve_model"
+    assert package.parent.parent == slave.parent  # the same extracted resources/ folder
+    reference, _ = plain.run_sampled(REFERENCE.with_changes(d_orifice=4e-3), rise, 5e5,
+                                     0.5, 1e-4)
+    assert_same_run(traj, reference)
+    np.testing.assert_array_equal(traj.p_command, reference.p_command)
+    assert set(traj.phase) >= {SEATED, AIR_PHASE, OIL_PHASE, FULLY_OPEN}
+
+
+def test_csv_input_equals_callable_input(valve_fmu, tmp_path):
+    rise = reference_rise()
+    grid = fmu_run.communication_grid(0.1, 1e-4)
+    csv = tmp_path / "command.csv"
+    np.savetxt(csv, np.column_stack([grid, [rise(t) for t in grid]]), delimiter=",",
+               header="time,p_command", comments="", fmt="%.17g")
+    from_csv = fmu_run.simulate(valve_fmu, csv, stop_time=0.1, output_interval=1e-4)
+    from_callable = fmu_run.simulate(valve_fmu, rise, stop_time=0.1, output_interval=1e-4)
+    assert_same_run(from_csv, from_callable, rel=0.0, abs_=0.0)
+    assert from_csv.x[-1] > 0.0
+
+
+# --- communication step sizes ---------------------------------------------------------------
+@pytest.mark.parametrize("stop_time, step", [
+    (0.05, 1e-4),      # multiple of h = 5e-6
+    (0.05, 3.3e-5),    # not a multiple of h
+    (0.05, 0.05),      # one huge step
+    (2e-3, 1.7e-7),    # tiny steps, 0.03 h
+])
+def test_any_step_size_matches_plain_model(valve_fmu, stop_time, step):
+    traj = fmu_run.simulate(valve_fmu, HIGH_COMMAND, stop_time=stop_time,
+                            output_interval=step)
+    reference, _ = plain.run_sampled(REFERENCE, HIGH_COMMAND, 5e5, stop_time, step)
+    assert traj.time[-1] == stop_time
+    assert_same_run(traj, reference)
+
+
+def test_step_sizes_agree_with_each_other(valve_fmu):
+    results = {}
+    for step in (1e-4, 3.3e-5, 0.01, 0.05):
+        traj = fmu_run.simulate(valve_fmu, HIGH_COMMAND, stop_time=0.05, output_interval=step)
+        results[step] = (traj.x[-1], traj.v[-1], traj.phase[-1])
+    x_ref, v_ref, phase_ref = results[1e-4]
+    for x, v, phase in results.values():
+        assert phase == phase_ref
+        assert x == pytest.approx(x_ref, rel=1e-7) and v == pytest.approx(v_ref, rel=1e-6)
+
+
+def test_fmu_time_is_exactly_the_requested_end_time(valve_fmu):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
+        t = 0.0
+        for step in (1e-4, 1e-13, 3.3e-5, 0.0123, 7e-10):
+            assert fmu.do_step(t, step) == "OK"
+            t = t + step
+            assert state_json(fmu)["model"]["t"] == t
+        assert fmu.messages == []
+
+
+# --- errors --------------------------------------------------------------------------------
+@pytest.mark.parametrize("changes, expected", [
+    ({"m": -1.0}, "m = -1.0 kg is outside the allowed range [0.001, 10000] kg"),
+    ({"h": math.nan}, "h = nan s is outside the allowed range [1e-09, 0.01] s"),
+    ({"A_stem": 0.01}, "A_stem = 0.01 m2 must be smaller than A_piston"),
+])
+def test_invalid_parameter_is_reported_and_discards(valve_fmu, changes, expected):
+    with pytest.raises(FmuRunError) as info:
+        fmu_run.simulate(valve_fmu, HIGH_COMMAND, stop_time=0.01, output_interval=1e-3,
+                         start_values=changes)
+    assert expected in str(info.value)
+    assert any(status == "ERROR" and expected in text for status, text in info.value.messages)
+    with FmuInstance(valve_fmu) as fmu:  # the statuses, call by call
+        assert fmu.initialize(**changes) == "OK"
+        assert fmu.do_step(0.0, 1e-3) == "DISCARD" and fmu.terminated()
+        assert fmu.get("x", "v", "phase") == (0.0, 0.0, SEATED)
+        assert fmu.do_step(0.0, 1e-3) == "DISCARD"  # stays refused, never crashes
+        assert fmu.reset() == "OK" and fmu.initialize() == "OK"  # reset: the defaults
+        assert fmu.do_step(0.0, 1e-3) == "OK"
+    assert math.isfinite(sum(REFERENCE.as_dict().values()))  # this process is alive
+
+
+def test_nan_input_discards_and_leaves_the_state_unchanged(valve_fmu):
+    with FmuInstance(valve_fmu) as fmu:
+        fmu.initialize(p_command=HIGH_COMMAND)
+        assert fmu.do_step(0.0, 1e-3) == "OK"
+        before = state_json(fmu)
+        for bad in (math.nan, -1.0, math.inf):
+            fmu.messages.clear()
+            fmu.set(p_command=bad)
+            assert fmu.do_step(1e-3, 1e-3) == "DISCARD"
+            assert state_json(fmu)["model"] == before["model"]
+            [(status, text)] = fmu.messages
+            assert status == "ERROR" and f"p_command = {bad!r} Pa" in text
+            assert "[0, 1e+09] Pa" in text
+        fmu.set(p_command=HIGH_COMMAND)  # a valid input: the step is repeated
+        assert fmu.do_step(1e-3, 1e-3) == "OK"
+        x, v = fmu.get("x", "v")
+    reference, _ = plain.run_sampled(REFERENCE, HIGH_COMMAND, 5e5, 2e-3, 1e-3)
+    assert (x, v) == (reference.x[-1], reference.v[-1])
+
+
+def test_nan_input_through_simulate_raises(valve_fmu):
+    def command(t):
+        return math.nan if t > 0.005 else HIGH_COMMAND
+    with pytest.raises(FmuRunError, match="stopped at t = 0.006 s") as info:
+        fmu_run.simulate(valve_fmu, command, stop_time=0.01, output_interval=1e-3)
+    assert "p_command = nan Pa is outside the allowed range" in str(info.value)
+
+
+def test_misuse_is_reported(valve_fmu):
+    with FmuInstance(valve_fmu) as fmu:
+        fmu.initialize(p_command=HIGH_COMMAND)
+        assert fmu.do_step(0.5, 1e-3) == "DISCARD"  # not the FMU's time
+        assert "the FMU is at t = 0.0 s" in fmu.messages[-1][1]
+        assert fmu.do_step(0.0, 1e-3) == "OK"
+        fmu.set(m=5.0)  # fixed parameter after initialization
+        assert fmu.get("m") == REFERENCE.m
+        assert "m is a fixed parameter" in fmu.messages[-1][1]
+        assert fmu.do_step(1e-3, 1e-3) == "DISCARD"
+
+
+# --- FMU state -----------------------------------------------------------------------------
+def _continue(fmu, t, steps, step, command):
+    rows = []
+    for _ in range(steps):
+        fmu.set(p_command=command(t))
+        assert fmu.do_step(t, step) == "OK"
+        t += step
+        rows.append(fmu.get("x", "v", "phase", "opening"))
+    return rows
+
+
+def test_fmu_state_round_trip_reproduces_the_continuation(valve_fmu):
+    rise, step = reference_rise(), 1e-4
+    with FmuInstance(valve_fmu) as fmu:
+        fmu.initialize(d_orifice=3e-3)
+        _continue(fmu, 0.0, 700, step, rise)  # into the air phase
+        t1 = 700 * step
+        state = fmu.get_state()
+        saved = fmu.serialize(state)
+        first = _continue(fmu, t1, 300, step, rise)
+        assert {row[2] for row in first} >= {AIR_PHASE, OIL_PHASE}
+        assert fmu.set_state(state) == "OK"
+        assert _continue(fmu, t1, 300, step, rise) == first
+        fmu.free_state(state)
+    with FmuInstance(valve_fmu, "second") as other:  # serialized into a fresh instance
+        restored = other.deserialize(saved)
+        assert other.set_state(restored) == "OK"
+        assert other.get("d_orifice") == 3e-3
+        assert _continue(other, t1, 300, step, rise) == first
+        assert other.messages == []
+
+
+def test_reset_gives_the_default_state(valve_fmu):
+    with FmuInstance(valve_fmu) as fmu:
+        fmu.initialize(p_command=HIGH_COMMAND, x_air=0.02)
+        first = _continue(fmu, 0.0, 20, 1e-3, lambda t: HIGH_COMMAND)
+        assert fmu.reset() == "OK"
+        assert fmu.get("x", "v", "phase", "p_command") == (0.0, 0.0, SEATED, REFERENCE.p_ambient)
+        assert all(fmu.get(name) == value for name, value in REFERENCE.as_dict().items())
+        fmu.initialize(p_command=HIGH_COMMAND, x_air=0.02)
+        assert _continue(fmu, 0.0, 20, 1e-3, lambda t: HIGH_COMMAND) == first
