@@ -275,3 +275,39 @@ def test_reset_gives_the_default_state(valve_fmu):
         assert all(fmu.get(name) == value for name, value in REFERENCE.as_dict().items())
         fmu.initialize(p_command=HIGH_COMMAND, x_air=0.02)
         assert _continue(fmu, 0.0, 20, 1e-3, lambda t: HIGH_COMMAND) == first
+
+
+def test_x_air_beyond_the_stroke_is_valid_and_means_no_oil(valve_fmu):
+    traj = fmu_run.simulate(valve_fmu, HIGH_COMMAND, stop_time=0.05, output_interval=1e-4,
+                            start_values={"x_air": 0.04})
+    assert OIL_PHASE not in set(traj.phase) and traj.phase[-1] == FULLY_OPEN
+
+
+# --- the host process ----------------------------------------------------------------------
+FRESH = "import sys; sys.path.insert(0, {src!r}); "
+
+
+def run_fresh(code, timeout=120):
+    src = str(Path(fmu_run.__file__).resolve().parents[1])
+    return subprocess.run([sys.executable, "-I", "-c", FRESH.format(src=src) + code],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_importing_fmu_run_does_not_import_valve_model():
+    proc = run_fresh("import valve_tools.fmu_run; print('valve_model' in sys.modules)")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "False"
+
+
+def test_repeated_loads_in_one_fresh_process(valve_fmu):
+    # fmpy extracts the FMU for every run and deletes the folder afterwards, while the
+    # process keeps the first extraction's valve_model cached: this used to crash the host
+    code = ("from fmpy import simulate_fmu\n"
+            "for _ in range(3):\n"
+            f"    r = simulate_fmu({str(valve_fmu)!r}, stop_time=0.02, output_interval=1e-3,\n"
+            "                     start_values={'p_command': 3e6})\n"
+            "print(float(r['x'][-1]) > 0.0, sys.modules['valve_model'].__file__)")
+    proc = run_fresh(code)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    ok, origin = proc.stdout.split()
+    assert ok == "True" and Path(origin).parent.parent.name == "resources"
