@@ -177,5 +177,6 @@ def rewrite_fmu(fmu_path, default_experiment=None):
         except BaseException:
             tmp_path.unlink(missing_ok=True)
             raise
+    shutil.copymode(fmu_path, tmp_path)  # NamedTemporaryFile is private (0600)
     shutil.move(str(tmp_path), str(fmu_path))
     return fmu_path
