@@ -24,7 +24,8 @@ slave method (setter, getter, ``exit_initialization_mode``, ``do_step``, FMU-sta
 becomes ``fmi2Fatal`` with ``repr(exc)`` (from a setter even that is lost: "unknown
 error"); the binary then releases its reference to the Python instance, and a second
 exception in ``do_step`` followed by one more call crashed the host with a segmentation
-fault. ``do_step`` returning False gives ``fmi2Discard`` and sets the ``fmi2Terminated``
+fault. An exception while the slave script runs or the class is constructed (in
+``fmi2Instantiate``) crashed the host at once. ``do_step`` returning False gives ``fmi2Discard`` and sets the ``fmi2Terminated``
 status (fmpy's ``simulate_fmu`` then stops quietly and returns the samples so far), and
 the instance stays usable. Messages queued with ``self.log`` reach the importer after the
 call returns, and only when the instance was created with logging on.
@@ -319,14 +320,15 @@ def _defaults(resources):
     An exception here would crash the host (pythonfmu 0.7.0), hence the error value.
     """
     path = os.path.join(resources or "", "valve_model", "reference_calibration.json")
-    if path not in _DEFAULTS_CACHE:
-        try:
-            calibration = load_calibration(path) if os.path.isfile(path) else load_calibration()
-            _DEFAULTS_CACHE[path] = (ValveParameters.reference(calibration).as_dict(), None)
-        except Exception as exc:
-            return ({name: math.nan for name in PARAMETER_NAMES},
-                    f"the reference calibration {path} cannot be read: {exc!r}")
-    return _DEFAULTS_CACHE[path]
+    try:
+        key = (path, os.stat(path).st_mtime_ns) if os.path.isfile(path) else None
+        if key not in _DEFAULTS_CACHE:
+            calibration = load_calibration(path) if key else load_calibration()
+            _DEFAULTS_CACHE[key] = (ValveParameters.reference(calibration).as_dict(), None)
+        return _DEFAULTS_CACHE[key]
+    except Exception as exc:
+        return ({name: math.nan for name in PARAMETER_NAMES},
+                f"the reference calibration {path} cannot be read: {exc!r}")
 
 
 def _as_float(value):
