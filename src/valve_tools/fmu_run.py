@@ -102,18 +102,20 @@ def input_table(p_command, p_upstream, stop_time, output_interval):
 
 
 def held_values(table, name, times):
-    """Value of input ``name`` that the FMU holds from each of ``times`` on (as fmpy sets it)."""
-    t, y = table["time"], table[name]
-    out = np.empty(len(times))
-    for i, now in enumerate(times):
-        j = np.searchsorted(t, now, side="right")  # after a step: the last row at ``now``
-        if j == 0:
-            out[i] = y[0]
-        elif j == t.size or t[j - 1] == now:
-            out[i] = y[j - 1]
-        else:
-            w0 = (t[j] - now) / (t[j] - t[j - 1])
-            out[i] = w0 * y[j - 1] + (1.0 - w0) * y[j]
+    """Value of input ``name`` that the FMU holds from each of ``times`` on (as fmpy sets it).
+
+    Linear interpolation with fmpy's weights; at a repeated time stamp (a step) the value
+    after the step; the first and last values are held outside the table.
+    """
+    t, y = np.asarray(table["time"]), np.asarray(table[name])
+    times = np.asarray(times, dtype=float)
+    j = np.searchsorted(t, times, side="right")  # t[j - 1] <= now < t[j]
+    lo, hi = np.clip(j - 1, 0, t.size - 1), np.clip(j, 0, t.size - 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w0 = (t[hi] - times) / (t[hi] - t[lo])
+        out = w0 * y[lo] + (1.0 - w0) * y[hi]
+    exact = (j == 0) | (j == t.size) | (t[lo] == times)
+    out[exact] = y[np.where(j == 0, 0, lo)][exact]
     return out
 
 
