@@ -7,8 +7,9 @@ modules were imported from (``module_origins``): a host process caches modules b
 so in a process that already imported ``valve_model`` the FMU silently uses that copy
 instead of the one bundled in its ``resources/``.
 
-Importing this module imports numpy and fmpy only (not ``valve_model``, not
-``valve_tools.metrics``), so that it can serve the fresh process.
+Importing this module imports numpy only (fmpy inside the functions; never
+``valve_model`` or ``valve_tools.metrics`` before an FMU has been loaded), so that it can
+serve the fresh process. ``FmuInstance`` drives one instance call by call.
 
 Inputs: ``p_command`` (and ``p_upstream``) is a number (held), a callable of t (sampled at
 the communication points, where fmpy's linear interpolation returns the sample exactly),
