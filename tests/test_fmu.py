@@ -5,6 +5,7 @@ model runs the FMU in a fresh process, so that its ``valve_model`` is the bundle
 not the one this process imported (modules are cached by name).
 """
 
+import functools
 import json
 import math
 import os
@@ -17,8 +18,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from valve_model import (AIR_PHASE, FULLY_OPEN, INPUT_SPECS, OIL_PHASE, SEATED, SPECS,
-                         FirstOrderRise, ValveParameters, load_calibration)
+from valve_model import (AIR_PHASE, FULL_STROKE, FULLY_OPEN, INPUT_SPECS, LEFT_SEAT, OIL_PHASE,
+                         OIL_REACHED, SEATED, SPECS, FirstOrderRise, ValveParameters,
+                         load_calibration)
 from valve_tools import fmu_run, plain
 from valve_tools.fmu_run import FmuInstance, FmuRunError
 
@@ -32,8 +34,23 @@ def reference_rise():
     return FirstOrderRise(**curve)
 
 
+@functools.lru_cache(maxsize=None)
+def reference_events(d_orifice=4e-3, step=1e-4):
+    """Event times of the plain model's reference opening (so that the tests follow the
+    calibration): crack, oil reached, full stroke, and the stop time of a whole opening."""
+    params = REFERENCE.with_changes(d_orifice=d_orifice)
+    _, model = plain.run_sampled(params, reference_rise(), 5e5, 2.0, step)
+    events = {name: model.event_time(name) for name in (LEFT_SEAT, OIL_REACHED, FULL_STROKE)}
+    assert all(time is not None for time in events.values()), events
+    events["stop"] = round(events[FULL_STROKE] + 0.05, 2)
+    return events
+
+
 def assert_same_run(fmu_traj, plain_traj, rel=1e-12, abs_=1e-15):
-    np.testing.assert_array_equal(fmu_traj.time, plain_traj.time)
+    # fmpy ends on n * step when that is within 1e-9 of stop_time, plain.communication_grid
+    # on stop_time itself: the last time may differ in the last bit
+    np.testing.assert_allclose(fmu_traj.time, plain_traj.time, rtol=2e-16, atol=0.0)
+    np.testing.assert_array_equal(fmu_traj.time[:-1], plain_traj.time[:-1])
     np.testing.assert_allclose(fmu_traj.x, plain_traj.x, rtol=rel, atol=abs_)
     np.testing.assert_allclose(fmu_traj.v, plain_traj.v, rtol=rel, atol=abs_)
     np.testing.assert_array_equal(fmu_traj.phase, plain_traj.phase)
@@ -106,8 +123,8 @@ def test_fmpy_cli_simulate_without_arguments(valve_fmu, tmp_path):
 
 # --- agreement with the plain model --------------------------------------------------------
 def test_fresh_process_run_uses_bundled_modules_and_matches_plain_model(valve_fmu):
-    rise = reference_rise()
-    traj = fmu_run.simulate(valve_fmu, rise, 5e5, stop_time=0.5, output_interval=1e-4,
+    rise, stop = reference_rise(), reference_events()["stop"]
+    traj = fmu_run.simulate(valve_fmu, rise, 5e5, stop_time=stop, output_interval=1e-4,
                             start_values={"d_orifice": 4e-3}, fresh_process=True)
     assert traj.extra["preloaded"] == []
     modules = traj.extra["modules"]
@@ -117,20 +134,21 @@ def test_fresh_process_run_uses_bundled_modules_and_matches_plain_model(valve_fm
     assert package.name == "__init__.py" and package.parent.name == "valve_model"
     assert package.parent.parent == slave.parent  # the same extracted resources/ folder
     reference, _ = plain.run_sampled(REFERENCE.with_changes(d_orifice=4e-3), rise, 5e5,
-                                     0.5, 1e-4)
+                                     stop, 1e-4)
     assert_same_run(traj, reference)
-    np.testing.assert_array_equal(traj.p_command, reference.p_command)
+    np.testing.assert_allclose(traj.p_command, reference.p_command, rtol=1e-15, atol=0.0)
     assert set(traj.phase) >= {SEATED, AIR_PHASE, OIL_PHASE, FULLY_OPEN}
 
 
 def test_csv_input_equals_callable_input(valve_fmu, tmp_path):
     rise = reference_rise()
-    grid = fmu_run.communication_grid(0.1, 1e-4)
+    stop = round(reference_events()[LEFT_SEAT] + 0.01, 3)
+    grid = fmu_run.communication_grid(stop, 1e-4)
     csv = tmp_path / "command.csv"
     np.savetxt(csv, np.column_stack([grid, [rise(t) for t in grid]]), delimiter=",",
                header="time,p_command", comments="", fmt="%.17g")
-    from_csv = fmu_run.simulate(valve_fmu, csv, stop_time=0.1, output_interval=1e-4)
-    from_callable = fmu_run.simulate(valve_fmu, rise, stop_time=0.1, output_interval=1e-4)
+    from_csv = fmu_run.simulate(valve_fmu, csv, stop_time=stop, output_interval=1e-4)
+    from_callable = fmu_run.simulate(valve_fmu, rise, stop_time=stop, output_interval=1e-4)
     assert_same_run(from_csv, from_callable, rel=0.0, abs_=0.0)
     assert from_csv.x[-1] > 0.0
 
@@ -247,22 +265,25 @@ def _continue(fmu, t, steps, step, command):
 
 def test_fmu_state_round_trip_reproduces_the_continuation(valve_fmu):
     rise, step = reference_rise(), 1e-4
+    events = reference_events(3e-3)
+    n1 = int(events[LEFT_SEAT] / step) + 20  # 2 ms into the air phase
+    n2 = int(events[OIL_REACHED] / step) + 50 - n1  # on into the oil phase
     with FmuInstance(valve_fmu) as fmu:
         fmu.initialize(d_orifice=3e-3)
-        _continue(fmu, 0.0, 700, step, rise)  # into the air phase
-        t1 = 700 * step
+        _continue(fmu, 0.0, n1, step, rise)
+        t1 = n1 * step
         state = fmu.get_state()
         saved = fmu.serialize(state)
-        first = _continue(fmu, t1, 300, step, rise)
+        first = _continue(fmu, t1, n2, step, rise)
         assert {row[2] for row in first} >= {AIR_PHASE, OIL_PHASE}
         assert fmu.set_state(state) == "OK"
-        assert _continue(fmu, t1, 300, step, rise) == first
+        assert _continue(fmu, t1, n2, step, rise) == first
         fmu.free_state(state)
     with FmuInstance(valve_fmu, "second") as other:  # serialized into a fresh instance
         restored = other.deserialize(saved)
         assert other.set_state(restored) == "OK"
         assert other.get("d_orifice") == 3e-3
-        assert _continue(other, t1, 300, step, rise) == first
+        assert _continue(other, t1, n2, step, rise) == first
         assert other.messages == []
 
 
