@@ -31,6 +31,16 @@ def reference_rise():
                           p_initial=cal["p_initial"], t_start=cal["t_start"])
 
 
+def moving_time():
+    """A time 5 ms after the reference rise cracks the valve (it is then in the air phase)."""
+    rise = reference_rise()
+    p = ValveParameters.reference()
+    return rise.time_at(p.p_ambient + p.crack_pressure_gauge()) + 5e-3
+
+
+T_MOVING = moving_time()
+
+
 def names(model):
     return [event[1] for event in model.events]
 
@@ -392,7 +402,7 @@ def test_time_does_not_drift_over_many_steps():
         assert model.t == t_end
     moving = _moving_model()
     for i in range(1, 101):              # even steps below the internal 1e-12 s sliver
-        t_end = 0.07 + i * 1e-13
+        t_end = T_MOVING + i * 1e-13
         moving.advance(t_end, reference_rise(), P_UP)
         assert moving.t == t_end
 
@@ -495,9 +505,13 @@ def test_left_full_stroke_time_is_where_the_pull_exceeds_friction():
 
 def _moving_model():
     model = ValveModel()
-    model.advance(0.07, reference_rise(), P_UP)
+    model.advance(T_MOVING, reference_rise(), P_UP)
     assert model.phase == AIR_PHASE and model.v > 0.0
     return model
+
+
+# the windows below were laid out for T_MOVING = 0.07 s; SHIFT moves them with it
+SHIFT = T_MOVING - 0.07
 
 
 @pytest.mark.parametrize("kwargs, quantity", [
@@ -508,23 +522,23 @@ def _moving_model():
     ({"p_command": P_OPEN, "p_upstream": -5.0}, "p_upstream"),
     ({"p_command": P_OPEN, "p_upstream": float("inf")}, "p_upstream"),
     ({"p_command": lambda t: float("nan"), "p_upstream": P_UP}, "p_command"),
-    ({"p_command": lambda t: -1.0 if t > 0.075 else P_OPEN, "p_upstream": P_UP}, "p_command"),
+    ({"p_command": lambda t: -1.0 if t > 0.075 + SHIFT else P_OPEN, "p_upstream": P_UP}, "p_command"),
     ({"p_command": P_OPEN, "p_upstream": lambda t: -1.0}, "p_upstream"),
     # bad only inside the interval, fine at both ends
-    ({"p_command": lambda t: -1.0 if 0.072 < t < 0.075 else P_OPEN, "p_upstream": P_UP},
+    ({"p_command": lambda t: -1.0 if 0.072 + SHIFT < t < 0.075 + SHIFT else P_OPEN, "p_upstream": P_UP},
      "p_command"),
-    ({"p_command": P_OPEN, "p_upstream": lambda t: float("nan") if 0.072 < t < 0.075 else P_UP},
+    ({"p_command": P_OPEN, "p_upstream": lambda t: float("nan") if 0.072 + SHIFT < t < 0.075 + SHIFT else P_UP},
      "p_upstream"),
-    # bad after the oil_reached event (t ~ 0.0755 s at 30 bar) inside the interval: the
+    # bad after the oil_reached event (about 5 ms after T_MOVING at 30 bar) inside the interval: the
     # event already recorded must be rolled back with the state
-    ({"p_command": lambda t: float("nan") if 0.0830 < t < 0.0835 else P_OPEN,
+    ({"p_command": lambda t: float("nan") if 0.0830 + SHIFT < t < 0.0835 + SHIFT else P_OPEN,
       "p_upstream": P_UP}, "p_command"),
 ])
 def test_bad_pressure_raises_naming_it_and_keeps_state(kwargs, quantity):
     model = _moving_model()
     before = model.get_state()
     with pytest.raises(ValueError, match=quantity):
-        model.advance(0.085, **kwargs)
+        model.advance(0.085 + SHIFT, **kwargs)
     assert model.get_state() == before
 
 
@@ -536,14 +550,14 @@ def test_bad_history_inside_the_interval_is_rejected_while_seated():
     assert (model.t, model.x, model.v, model.events) == (0.0, 0.0, 0.0, [])
 
 
-@pytest.mark.parametrize("t_end", [0.07 - 1e-6, 0.0, -1.0, float("nan"), float("inf")])
+@pytest.mark.parametrize("t_end", [T_MOVING - 1e-6, 0.0, -1.0, float("nan"), float("inf")])
 def test_end_time_before_now_raises_and_keeps_state(t_end):
     model = _moving_model()
     before = model.get_state()
     with pytest.raises(ValueError, match="t_end"):
         model.advance(t_end, P_OPEN, P_UP)
     assert model.get_state() == before
-    model.advance(0.07, P_OPEN, P_UP)               # the current time itself is fine
+    model.advance(T_MOVING, P_OPEN, P_UP)          # the current time itself is fine
     assert model.get_state() == before
 
 
