@@ -1,0 +1,103 @@
+"""Reproduce the paper's Table 1 (and Table 2) through the built FMU.
+
+``valve-table1`` runs ``valve.fmu`` through fmpy, in a fresh process so that the FMU uses
+the model bundled in its ``resources/``, for the 4 mm and 2 mm orifices under the
+reference command-pressure history (``examples/reference_command_pressure.csv``), measures
+each opening (definitions in ``valve_tools.metrics``) and prints the figures beside the
+paper's simulation and experiment.
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+from .fmu_run import simulate
+from .metrics import measure_opening
+from .reference import ALL_FIGURES
+
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_CSV = REPO / "examples" / "reference_command_pressure.csv"
+ORIFICES = {"4mm": 4e-3, "2mm": 2e-3}
+#: Communication step of the reference runs: the poppet leaves the seat at a communication
+#: point, so the crack instant and pressure are resolved to one step (dp/dt * 1e-5 s is
+#: about 0.002 bar here).
+REFERENCE_INTERVAL = 1e-5
+REFERENCE_STOP_TIME = 1.0
+
+
+def run_reference_cases(fmu_path, command_csv=DEFAULT_CSV, output_interval=REFERENCE_INTERVAL,
+                        stop_time=REFERENCE_STOP_TIME):
+    """Measured figures keyed like ``reference.ALL_FIGURES`` (SI units), and the runs."""
+    figures, runs = {}, {}
+    for case, diameter in ORIFICES.items():
+        traj = simulate(fmu_path, str(command_csv), stop_time=stop_time,
+                        output_interval=output_interval, start_values={"d_orifice": diameter},
+                        fresh_process=True)
+        runs[case] = traj
+        fig = measure_opening(traj)
+        figures[f"crack_pressure_{case}"] = fig.crack_pressure
+        figures[f"duration_{case}"] = fig.duration
+        figures[f"rate_end_phase1_{case}"] = fig.rate_end_phase1
+        figures[f"rate_phase2_{case}"] = fig.rate_phase2
+    return figures, runs
+
+
+def _fmt(value, scale, digits):
+    return "-" if value is None else f"{value * scale:.{digits}f}"
+
+
+def comparison_rows(figures, keys):
+    """(label, paper experiment, paper simulation, ours, difference, relative) rows."""
+    rows = []
+    for key in keys:
+        ref = ALL_FIGURES[key]
+        ours = figures.get(key)
+        scale, digits, unit = {"Pa": (1e-5, 3, "bar"), "s": (1.0, 4, "s"),
+                               "m/s": (1.0, 3, "m/s")}[ref.unit]
+        diff = None if ours is None else ours - ref.simulation
+        rel = None if diff is None else 100.0 * diff / ref.simulation
+        rows.append((f"{ref.label} ({unit})", _fmt(ref.experiment, scale, digits),
+                     _fmt(ref.simulation, scale, digits), _fmt(ours, scale, digits + 1),
+                     _fmt(diff, scale, digits + 1), "-" if rel is None else f"{rel:+.2f} %"))
+    return rows
+
+
+def format_table(title, rows):
+    header = ("figure", "paper exp.", "paper sim.", "this FMU", "diff.", "rel. diff.")
+    widths = [max(len(str(r[i])) for r in rows + [header]) for i in range(len(header))]
+    line = lambda r: "  ".join(str(c).rjust(w) if i else str(c).ljust(w)  # noqa: E731
+                               for i, (c, w) in enumerate(zip(r, widths)))
+    return "\n".join([title, line(header), line(["-" * w for w in widths])]
+                     + [line(r) for r in rows])
+
+
+TABLE_1_KEYS = ("crack_pressure_4mm", "crack_pressure_2mm", "duration_4mm", "duration_2mm")
+TABLE_2_KEYS = ("rate_end_phase1_4mm", "rate_end_phase1_2mm", "rate_phase2_4mm",
+                "rate_phase2_2mm")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--fmu", default="valve.fmu", help="FMU to run (default ./valve.fmu)")
+    parser.add_argument("--input", default=str(DEFAULT_CSV),
+                        help="command-pressure CSV (columns time,p_command; Pa absolute)")
+    parser.add_argument("--output-interval", type=float, default=REFERENCE_INTERVAL,
+                        help="communication step, s (default %(default)g)")
+    args = parser.parse_args(argv)
+    if not Path(args.fmu).is_file():
+        parser.error(f"{args.fmu} does not exist: build it first with `python build_fmu.py`")
+    figures, runs = run_reference_cases(args.fmu, args.input, args.output_interval)
+    origins = runs["4mm"].extra.get("modules", {})
+    print(f"FMU: {Path(args.fmu).resolve()}  (model loaded from "
+          f"{origins.get('valve_model', 'unknown')})")
+    print(f"command pressure: {args.input}; communication step {args.output_interval:g} s\n")
+    print(format_table("Table 1: crack pressure (gauge) and opening duration",
+                       comparison_rows(figures, TABLE_1_KEYS)))
+    print()
+    print(format_table("Table 2: opening rates (phase 2: mean rate x_air -> x_stroke)",
+                       comparison_rows(figures, TABLE_2_KEYS)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

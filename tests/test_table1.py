@@ -1,0 +1,42 @@
+"""The paper's Table 1 through the built FMU (fmpy, fresh process), as CI checks it.
+
+Tolerances are the project's acceptance criteria, not fitted to our numbers: opening
+durations within 0.5 % of the paper's simulated values, crack pressure within 0.01 bar of
+18.32 bar gauge. The FMU runs in a new process that has not imported ``valve_model``, and
+the test checks that the model came from the FMU's extracted ``resources/``.
+"""
+
+from pathlib import Path
+
+import pytest
+
+from valve_tools.reference import ALL_FIGURES
+from valve_tools.validate import run_reference_cases
+
+
+@pytest.fixture(scope="module")
+def reference_runs(valve_fmu):
+    return run_reference_cases(valve_fmu)
+
+
+@pytest.mark.parametrize("case", ["4mm", "2mm"])
+def test_opening_duration_within_half_a_percent(reference_runs, case):
+    figures, _ = reference_runs
+    paper = ALL_FIGURES[f"duration_{case}"].simulation
+    assert figures[f"duration_{case}"] == pytest.approx(paper, rel=5e-3)
+
+
+@pytest.mark.parametrize("case", ["4mm", "2mm"])
+def test_crack_pressure_within_a_hundredth_of_a_bar(reference_runs, case):
+    figures, _ = reference_runs
+    assert figures[f"crack_pressure_{case}"] == pytest.approx(18.32e5, abs=0.01e5)
+
+
+def test_the_runs_used_the_model_bundled_in_the_fmu(reference_runs):
+    _, runs = reference_runs
+    for traj in runs.values():
+        modules = traj.extra["modules"]
+        for name in ("valve_model", "poppet_valve"):
+            origin = Path(modules[name])
+            assert "resources" in origin.parts, f"{name} was loaded from {origin}"
+        assert not traj.extra["preloaded"], "valve_model was imported before the FMU loaded"
