@@ -47,10 +47,8 @@ def reference_events(d_orifice=4e-3, step=1e-4):
 
 
 def assert_same_run(fmu_traj, plain_traj, rel=1e-12, abs_=1e-15):
-    # fmpy ends on n * step when that is within 1e-9 of stop_time, plain.communication_grid
-    # on stop_time itself: the last time may differ in the last bit
-    np.testing.assert_allclose(fmu_traj.time, plain_traj.time, rtol=2e-16, atol=0.0)
-    np.testing.assert_array_equal(fmu_traj.time[:-1], plain_traj.time[:-1])
+    # both use fmu_run.communication_grid, the grid of fmpy's co-simulation loop
+    np.testing.assert_array_equal(fmu_traj.time, plain_traj.time)
     np.testing.assert_allclose(fmu_traj.x, plain_traj.x, rtol=rel, atol=abs_)
     np.testing.assert_allclose(fmu_traj.v, plain_traj.v, rtol=rel, atol=abs_)
     np.testing.assert_array_equal(fmu_traj.phase, plain_traj.phase)

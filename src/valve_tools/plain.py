@@ -9,6 +9,7 @@ import numpy as np
 
 from valve_model import FULLY_OPEN, ValveModel
 
+from .fmu_run import communication_grid  # the grid fmpy's co-simulation loop uses
 from .metrics import Trajectory
 
 
@@ -21,12 +22,6 @@ def _trajectory(rows, params, source):
     return Trajectory(time=arr[:, 0], x=arr[:, 1], v=arr[:, 2], phase=arr[:, 3].astype(int),
                       p_command=arr[:, 4], p_upstream=arr[:, 5], p_ambient=params.p_ambient,
                       x_air=params.x_air, x_stroke=params.x_stroke, source=source)
-
-
-def communication_grid(stop_time, step):
-    """Uniform grid 0, step, ..., stop_time (the last point is stop_time exactly)."""
-    n = int(np.ceil(stop_time / step - 1e-9))
-    return np.minimum(np.arange(n + 1) * step, stop_time)
 
 
 def run_sampled(params, p_command, p_upstream, stop_time, step):
