@@ -207,8 +207,13 @@ class ValveModel:
                 c = c_oil if (has_oil and x > x_air) else 0.0
                 bound = x_air if (has_oil and x > x_air and x_air > 0.0) else 0.0
             friction = f * d
-            if c > 0.0:  # keep |h da/dv| = 2 c |v| h / m <= 1, inside RK4's stability region
-                stiff = 2.0 * c * abs(v) * inv_m * step
+            if c > 0.0:
+                # Keep |h da/dv| = 2 c |v| h / m <= 1, inside RK4's stability region, for the
+                # larger of |v| and the speed sqrt(|F|/c) that the present net force F drives
+                # it towards (from rest, |v| alone would allow any step).
+                net = (drive(t) - k * x - c * v * abs(v) - f * d) * p.m
+                speed = max(abs(v), math.sqrt(abs(net) / c))
+                stiff = 2.0 * c * speed * inv_m * step
                 if stiff > 1.0:
                     step /= stiff
 
