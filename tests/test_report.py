@@ -1,0 +1,152 @@
+"""The validation report (``valve-report``), in --quick mode, against direct measurements.
+
+The report is written once per module into a temporary folder (about 15-25 s). Its tables
+are compared with runs of the same FMU made here through ``fmu_run.simulate`` and
+``metrics.measure_opening`` with the settings the report records in ``report.json``.
+"""
+
+import json
+import re
+import struct
+import zlib
+from pathlib import Path
+
+import pytest
+
+from valve_tools import report
+from valve_tools.fmu_run import simulate
+from valve_tools.metrics import measure_opening
+from valve_tools.reference import ALL_FIGURES, CASES
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def quick_report(valve_fmu, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("report") / "report"
+    assert report.main(["--fmu", str(valve_fmu), "--output", str(folder), "--quick"]) == 0
+    return folder
+
+
+def table_cell(markdown, label, column):
+    """Cell ``column`` of the Markdown table row whose first cell is ``label``."""
+    for line in markdown.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if line.startswith("|") and cells[0] == label:
+            return cells[column]
+    raise AssertionError(f"no table row {label!r}")
+
+
+def row_label(key):
+    unit = {"Pa": "bar", "s": "s", "m/s": "m/s"}[ALL_FIGURES[key].unit]
+    return f"{ALL_FIGURES[key].label} ({unit})"
+
+
+def check_png(path):
+    data = path.read_bytes()
+    assert data[:8] == PNG_SIGNATURE, path
+    length, kind = struct.unpack(">I4s", data[8:16])
+    assert kind == b"IHDR" and length == 13
+    width, height = struct.unpack(">II", data[16:24])
+    assert 300 < width < 3000 and 200 < height < 3000, (path, width, height)
+    assert zlib.crc32(data[12:29]) == struct.unpack(">I", data[29:33])[0]  # IHDR intact
+    assert data[-12:] == b"\x00\x00\x00\x00IEND\xaeB`\x82", path  # complete file
+
+
+def test_files_exist_and_pngs_are_valid(quick_report):
+    for name in ("report.md", "report.html", "report.json"):
+        assert (quick_report / name).stat().st_size > 1000, name
+    pngs = sorted(quick_report.glob("*.png"))
+    assert {p.name for p in pngs} >= {"fig6_command_pressure.png", "fig7_step_study.png",
+                                      "fig8_displacement.png", "fig9_velocity.png",
+                                      "table4_fillings.png"}
+    for path in pngs:
+        check_png(path)
+    markdown = (quick_report / "report.md").read_text(encoding="utf-8")
+    for path in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", markdown):
+        assert (quick_report / path).is_file(), path
+        assert not re.match(r"[a-z]+:", path) and not Path(path).is_absolute(), path
+
+
+def test_markdown_has_the_three_tables(quick_report):
+    markdown = (quick_report / "report.md").read_text(encoding="utf-8")
+    for title in ("Table 1:", "Table 2:", "Table 4:"):
+        assert re.search(rf"^{title}", markdown, re.M), title
+    for key, ref in ALL_FIGURES.items():
+        label = row_label(key)
+        scale = 1e-5 if ref.unit == "Pa" else 1.0
+        assert float(table_cell(markdown, label, 2)) == pytest.approx(ref.simulation * scale)
+        if ref.experiment is not None:
+            assert float(table_cell(markdown, label, 1)) == pytest.approx(
+                ref.experiment * scale)
+        else:
+            assert table_cell(markdown, label, 1) == "-"
+
+
+def test_table_numbers_match_a_direct_measurement(quick_report, valve_fmu):
+    """4 mm (Tables 1, 2) and no oil (Table 4), measured here with the report's settings."""
+    data = json.loads((quick_report / "report.json").read_text(encoding="utf-8"))
+    markdown = (quick_report / "report.md").read_text(encoding="utf-8")
+    settings = data["settings"]
+    assert settings["mode"] == "quick"
+    measured = {}
+    for case in ("4mm", "no_oil"):
+        traj = simulate(valve_fmu, data["command_csv"], stop_time=settings["stop_time"],
+                        output_interval=settings["reference_step"],
+                        start_values=dict(CASES[case]), fresh_process=True)
+        fig = measure_opening(traj)
+        suffix = "no_oil" if case == "no_oil" else case
+        measured[f"duration_{suffix}"] = fig.duration
+        if case == "4mm":
+            measured.update(crack_pressure_4mm=fig.crack_pressure,
+                            rate_end_phase1_4mm=fig.rate_end_phase1,
+                            rate_phase2_4mm=fig.rate_phase2)
+    for key, value in measured.items():
+        ref = ALL_FIGURES[key]
+        scale, digits = {"Pa": (1e-5, 4), "s": (1.0, 5), "m/s": (1.0, 4)}[ref.unit]
+        cell = table_cell(markdown, row_label(key), 3)
+        assert cell == f"{value * scale:.{digits}f}", (key, cell, value)
+        assert data["figures"][key] == pytest.approx(value, rel=1e-12, abs=1e-15)
+        rel = table_cell(markdown, row_label(key), 5)
+        assert float(rel.rstrip(" %")) == pytest.approx(
+            100.0 * (value - ref.simulation) / ref.simulation, abs=0.006)
+
+
+def test_step_study_and_order_are_reported(quick_report):
+    data = json.loads((quick_report / "report.json").read_text(encoding="utf-8"))
+    study = data["step_study"]
+    assert study["h"][0] == pytest.approx(1e-3) and study["h"][-1] <= 1e-6
+    assert all(a > b for a, b in zip(study["h"], study["h"][1:]))
+    markdown = (quick_report / "report.md").read_text(encoding="utf-8")
+    assert "Observed order of convergence of the opening duration" in markdown
+    assert "oil-phase step cap" in markdown.lower()
+    # RK4: the air phase alone must show order 4 clearly; the duration about 4
+    assert study["order_switch"] == pytest.approx(4.0, abs=0.3)
+    if study["order"] is not None:
+        assert study["order"] == pytest.approx(4.0, abs=1.0)
+        assert f"{study['order']:.2f}" in markdown
+
+
+def test_report_states_assumptions_and_known_differences(quick_report):
+    markdown = (quick_report / "report.md").read_text(encoding="utf-8")
+    for text in ("## Assumptions", "Identified", "Chosen", "first-order rise",
+                 "## Known differences from the paper", "1.69 m/s", "0.5776 s",
+                 "Table 3's right-hand column is withheld", "opening duration"):
+        assert text in markdown, text
+    # every definition of metrics.py is quoted
+    for item in report.metric_definitions():
+        assert item in markdown
+
+
+def test_html_is_self_contained(quick_report):
+    page = (quick_report / "report.html").read_text(encoding="utf-8")
+    assert page.startswith("<!DOCTYPE html>") and page.rstrip().endswith("</html>")
+    references = re.findall(r"""(?:src|href)\s*=\s*["']([^"']*)["']""", page, re.I)
+    assert references, "the figures should be embedded as data: URIs"
+    assert all(ref.startswith("data:image/png;base64,") or ref.startswith("#")
+               for ref in references), [r[:40] for r in references]
+    assert not re.search(r"<link\b|<script\b|@import|url\(", page, re.I)
+    assert "http:" not in page and "https:" not in page
+    assert page.count("<img ") == len(list(quick_report.glob("*.png")))
+    for title in ("Table 1:", "Table 2:", "Table 4:"):
+        assert f"<caption>{title}" in page
