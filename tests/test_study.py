@@ -1,0 +1,136 @@
+"""Parameter studies (valve_tools.study): cases and conventions, a study on a local Dask
+cluster of two workers that gives the same numbers as serial runs of the FMU, and a
+failing case reported while the others complete.
+
+The serial reference runs go through ``fmu_run.simulate(fresh_process=True)`` to the full
+stop time; the study's runs end at full stroke, in worker processes that reuse one FMU
+instance: the figures must be the same floats.
+"""
+
+import csv
+import math
+from pathlib import Path
+
+import pytest
+
+from valve_tools import fmu_run, study
+from valve_tools.metrics import measure_opening
+
+pytest.importorskip("distributed")
+
+ROOT = Path(__file__).resolve().parents[1]
+STEP, STOP = 1e-4, 1.0  # coarse communication step; runs end at full stroke anyway
+CRACK_STEP = 0.03e5     # Pa: more than the command pressure's rise over one step
+
+
+@pytest.fixture(scope="module")
+def command_csv(tmp_path_factory):
+    """The reference command-pressure CSV, or the same curve sampled here if it is absent."""
+    if study.DEFAULT_CSV.is_file():
+        return study.DEFAULT_CSV
+    from valve_model import FirstOrderRise, load_calibration
+    curve = dict(load_calibration()["command_pressure"])
+    assert curve.pop("model") == "first_order_rise"
+    rise = FirstOrderRise(**curve)
+    path = tmp_path_factory.mktemp("command") / "reference_command_pressure.csv"
+    with open(path, "w", encoding="utf-8") as stream:
+        stream.write("time,p_command\n")
+        for i in range(1001):
+            stream.write(f"{i * 1e-3:.6f},{rise(i * 1e-3):.3f}\n")
+    return path
+
+
+@pytest.fixture(scope="module")
+def reference(valve_fmu):
+    return study.Reference(valve_fmu)
+
+
+def test_cases_follow_the_conventions(reference):
+    ref = reference.parameters
+    k, x_c = ref["k"], ref["x_c"]
+    [base, held_xc] = study.one_at_a_time(reference, [study.Variation("k", fractions=(-0.3,))])
+    assert base.is_baseline and held_xc.start_values == {"k": pytest.approx(0.7 * k)}
+    assert held_xc.label == "k -30 % (x_c held)"
+    preload = study.make_case(reference, [(study.Variation("k", (-0.3,), convention="hold_preload"),
+                                           -0.3, None)])
+    assert preload.start_values["k"] * preload.start_values["x_c"] == pytest.approx(k * x_c)
+    absolute = study.make_case(reference, [(study.Variation("p_upstream", (-0.1,)), -0.1, None)])
+    gauge = study.make_case(reference, [(study.Variation("p_upstream", (-0.1,), convention="gauge"),
+                                         -0.1, None)])
+    p_amb = ref["p_ambient"]
+    assert absolute.p_upstream == pytest.approx(0.9 * reference.p_upstream)
+    assert gauge.p_upstream == pytest.approx(p_amb + 0.9 * (reference.p_upstream - p_amb))
+    assert absolute.start_values == gauge.start_values == {}
+    # values in display units, the command-line syntax, a grid
+    assert study.as_case(reference, {"d_orifice": (2, "mm")}).start_values == {
+        "d_orifice": pytest.approx(2e-3)}
+    var = study.parse_variation("x_air=-10%,12mm,0.011")
+    assert var.fractions == (-0.1,) and var.values == ((12.0, "mm"), 0.011)
+    cases = study.grid(reference, [var, study.parse_variation("rho_oil=-30%,-50%")])
+    assert len(cases) == 1 + 3 * 2 and cases[1].label == "x_air -10 %, rho_oil -30 %"
+    with pytest.raises(ValueError, match="not a parameter"):
+        study.make_case(reference, [("x_oil", None, 1.0)])
+    with pytest.raises(ValueError, match="display units"):
+        study.make_case(reference, [("x_air", None, (3, "bar"))])
+    with pytest.raises(ValueError, match="holds the preload"):
+        study.grid(reference, [study.Variation("k", (-0.1,), convention="hold_preload"),
+                               study.Variation("x_c", (-0.1,))])
+
+
+def test_this_process_cannot_run_a_study_in_process(valve_fmu, command_csv):
+    # this process imported valve_model from fmu_src/ (conftest, metrics): the FMU would
+    # run that copy, so an in-process study refuses instead of silently using it
+    with pytest.raises(study.ProvenanceError, match="before the FMU was loaded"):
+        study.run_study(valve_fmu, [], command_csv=command_csv, output_interval=STEP,
+                        scheduler="serial", progress=False)
+
+
+def test_distributed_study_equals_serial_runs_and_reports_a_failure(valve_fmu, command_csv,
+                                                                    reference, tmp_path):
+    variations = [study.Variation("x_air", fractions=(-0.3,)),
+                  study.Variation("k", fractions=(-0.3,)),
+                  study.Variation("k", fractions=(-0.3,), convention="hold_preload"),
+                  study.Variation("p_upstream", fractions=(-0.3,), convention="gauge")]
+    cases = study.one_at_a_time(reference, variations) + [{"k": -1.0}]  # refused by the FMU
+    result = study.run_study(valve_fmu, cases, command_csv=command_csv, output_interval=STEP,
+                             stop_time=STOP, n_workers=2, progress=False)
+
+    assert "2 worker processes x 1 thread" in result.settings["scheduler"]
+    assert 1 <= len(result.settings["workers"]) <= 2
+    *good, bad = result.results
+    assert [r.status for r in good] == ["ok"] * 5
+    assert bad.status == "error" and not bad.figures
+    assert "k = -1.0 N/m is outside the allowed range" in bad.error
+    assert result.failures == [bad]
+
+    for r in good:  # the bundled model ran, not fmu_src/
+        assert "resources" in Path(r.model_origin).parts
+        assert not Path(r.model_origin).resolve().is_relative_to(ROOT)
+        traj = fmu_run.simulate(valve_fmu, str(command_csv),
+                                p_upstream=r.case.p_upstream or reference.p_upstream,
+                                stop_time=STOP, output_interval=STEP,
+                                start_values=r.case.start_values, fresh_process=True)
+        assert measure_opening(traj).as_dict() == r.figures, r.case.label
+
+    base, x_air, held_xc, held_preload, gauge = good
+    assert base.relative["duration"] == 0.0 and x_air.relative["duration"] > 0.0
+    crack = base.figures["crack_pressure"]
+    assert abs(held_preload.figures["crack_pressure"] - crack) <= CRACK_STEP
+    drop = 0.3 * reference.parameters["k"] * reference.parameters["x_c"] / reference.parameters[
+        "A_piston"]
+    assert abs(crack - held_xc.figures["crack_pressure"] - drop) <= CRACK_STEP
+    assert gauge.case.p_upstream == pytest.approx(3.8e5)
+    assert held_xc.relative["crack_pressure"] == pytest.approx(
+        (held_xc.figures["crack_pressure"] - crack) / crack)
+
+    paths = study.write_outputs(result, tmp_path, name="small")
+    text = paths["markdown"].read_text(encoding="utf-8")
+    assert study.CONVENTIONS["k"]["hold_x_c"] in text
+    assert study.CONVENTIONS["k"]["hold_preload"] in text
+    assert study.CONVENTIONS["p_upstream"]["gauge"] in text
+    assert "## Failed cases" in text and "outside the allowed range" in text
+    with open(paths["csv"], encoding="utf-8") as stream:
+        rows = list(csv.DictReader(stream))
+    assert [row["status"] for row in rows] == ["ok"] * 5 + ["error"]
+    assert math.isclose(float(rows[1]["duration (SI)"]), x_air.figures["duration"])
+    assert paths["plot"].stat().st_size > 1000
