@@ -1,0 +1,85 @@
+"""The paper's Table 3 study through the FMU: our prediction of its withheld column.
+
+From the standard reference (k = 77,000 N/m, d = 4 mm, x_air = 15 mm, rho_oil = 1960
+kg/m3, upstream 5 bar absolute), each of the initial air-column length x_air, the oil
+density rho_oil, the spring stiffness k and the upstream pressure p_upstream is reduced by
+10, 30 and 50 %, one at a time, under the same command-pressure history, and the effect
+on the opening duration (and on the crack pressure and the opening rates) is tabulated
+against the baseline, with a tornado plot.
+
+What is held (``valve_tools.study.CONVENTIONS``): by default k is varied with the spring
+pre-compression x_c held (same hardware, so the preload and the crack pressure fall with
+k; ``--spring-hold preload`` holds k x_c instead), and the upstream pressure is reduced as
+an absolute pressure (5 -> 4.5, 3.5, 2.5 bar abs; ``--upstream-basis gauge`` reduces the
+4 bar gauge instead). ``--alternatives`` adds the other convention's rows for both.
+
+    python examples/paper_table3_study.py --fmu valve.fmu [--out study-out] [--alternatives]
+
+writes ``paper-table3.csv``, ``paper-table3.md`` and ``paper-table3-tornado.png`` into the
+output folder (default ./study-out/, not committed). The same study from the command
+line: ``valve-study --vary x_air=-10%,-30%,-50% --vary rho_oil=-10%,-30%,-50% --vary
+k=-10%,-30%,-50% --vary p_upstream=-10%,-30%,-50%``.
+
+The ``__main__`` guard matters: the local cluster's workers re-import this script, and it
+must not import ``valve_model`` at its top level (see ``valve_tools.study``).
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+from valve_tools.study import (DEFAULT_CSV, STUDY_INTERVAL, Reference, Variation, format_markdown,
+                               one_at_a_time, run_study, write_outputs)
+
+REDUCTIONS = (-0.10, -0.30, -0.50)
+QUANTITIES = ("x_air", "rho_oil", "k", "p_upstream")  # Table 3's order
+ALTERNATIVE = {"k": ("hold_x_c", "hold_preload"), "p_upstream": ("absolute", "gauge")}
+
+
+def table3_variations(spring_hold="x_c", upstream_basis="absolute", alternatives=False):
+    """Table 3's variations (Variation objects) with the chosen conventions."""
+    chosen = {"k": f"hold_{spring_hold}", "p_upstream": upstream_basis}
+    variations = []
+    for name in QUANTITIES:
+        variations.append(Variation(name, fractions=REDUCTIONS, convention=chosen.get(name)))
+        if alternatives and name in ALTERNATIVE:
+            for other in ALTERNATIVE[name]:
+                if other != chosen[name]:
+                    variations.append(Variation(name, fractions=REDUCTIONS, convention=other))
+    return variations
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--fmu", default="valve.fmu", help="FMU (default ./valve.fmu)")
+    parser.add_argument("--input", default=str(DEFAULT_CSV), help="command-pressure CSV")
+    parser.add_argument("--out", default="study-out", help="output folder (default %(default)s)")
+    parser.add_argument("--step", type=float, default=STUDY_INTERVAL,
+                        help="communication step, s (default %(default)g)")
+    parser.add_argument("--spring-hold", choices=("x_c", "preload"), default="x_c")
+    parser.add_argument("--upstream-basis", choices=("absolute", "gauge"), default="absolute")
+    parser.add_argument("--alternatives", action="store_true",
+                        help="also the other convention for k and for p_upstream")
+    parser.add_argument("--scheduler", default=None,
+                        help="Dask scheduler address, or 'serial' (default: a local cluster)")
+    parser.add_argument("--workers", type=int, default=None, help="local worker processes")
+    parser.add_argument("--quiet", action="store_true", help="no progress line")
+    args = parser.parse_args(argv)
+    if not Path(args.fmu).is_file():
+        parser.error(f"{args.fmu} does not exist: build it first with `python build_fmu.py`")
+
+    reference = Reference(args.fmu)
+    cases = one_at_a_time(reference, table3_variations(args.spring_hold, args.upstream_basis,
+                                                       args.alternatives))
+    result = run_study(args.fmu, cases, command_csv=args.input, output_interval=args.step,
+                       scheduler=args.scheduler, n_workers=args.workers,
+                       progress=not args.quiet)
+    title = "Paper Table 3: effect of parameters on the opening duration (our prediction)"
+    paths = write_outputs(result, args.out, name="paper-table3", title=title)
+    sys.stdout.write(format_markdown(result, title))
+    print("\nwritten: " + ", ".join(str(p) for p in paths.values()))
+    return 1 if result.failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
