@@ -132,9 +132,10 @@ def c_oil(params):
 def step_cap(traj):
     """h above which the model caps the oil-phase step: m / (2 c_oil v_max) (s), or None.
 
-    The model shortens an oil-phase step so that |h da/dv| = 2 c_oil |v| h / m <= 1
-    (``valve_model.motion``); with the largest oil-phase speed of the run this is the
-    largest h at which the cap never acts.
+    The model shortens an oil-phase step so that 2 c_oil s h / m <= 1, s the larger of
+    |v| and the speed the net force drives towards (``valve_model.motion``); with the
+    largest sampled oil-phase speed as s this is (about) the largest h at which the cap
+    never acts.
     """
     v_max = oil_phase_speed(traj)
     params = traj.extra["parameters"]
@@ -504,7 +505,7 @@ class Document:
         return "\n".join(parts)
 
 
-_NUMBER = re.compile(r"^[-+]?(\d[\d.,]*(e[-+]?\d+)?|\.\d+)( ?%)?$|^-$")
+_NUMBER = re.compile(r"^\(?[-+]?(\d[\d.,]*(e[-+]?\d+)?|\.\d+)( ?%)?\)?$|^-$")
 
 
 def _numeric_columns(header, rows):
@@ -757,7 +758,7 @@ def _summary(doc, ctx):
                  f"opening duration {_num(study['order'], '.2f', 'not determined')}"
                  + (f" for h from {_sci(max(used))} to {_sci(min(used))} s" if used else "")
                  + f" (RK4: 4; switch instant {_num(study['order_switch'], '.2f', '-')}); the "
-                 f"oil-phase step cap acts above h = {_sci(study['h_cap'])} s.")
+                 f"oil-phase step cap acts above about h = {_sci(study['h_cap'])} s.")
     doc.bullets(items)
 
 
@@ -904,16 +905,20 @@ def _step_section(doc, ctx):
     doc.para("What limits the observed order:")
     doc.bullets([
         f"**The oil-phase step cap (from above).** The model shortens an oil-phase step so "
-        f"that |h da/dv| = 2 c_oil |v| h / m <= 1, inside RK4's stability region "
-        f"(`fmu_src/valve_model/motion.py`). With c_oil = {study['c_oil']:.4g} N s2/m2, "
-        f"m = {study['mass']:.4g} kg and the largest phase-2 speed "
-        f"{_num(study['v_max_oil'], '.4f')} m/s the cap acts for h > h_cap = {_sci(cap)} s. "
-        f"Above it most of phase 2 is integrated with the capped step whatever h is, while "
-        f"the first steps after the velocity reset (v near 0, so the cap does not act) are "
-        f"of length h and do not resolve the fast rise of the velocity: D(h) is irregular "
-        f"there and those orders are not used. The same time scale m / (2 c_oil v) is what "
-        f"makes phase 2 stiff, so the asymptotic range only begins below h_cap. (The paper's "
-        f"RK4 has no cap and would be unstable there.)",
+        f"that |h da/dv| = 2 c_oil s h / m <= 1, inside RK4's stability region, where s is the "
+        f"larger of |v| and the speed the present net force drives the poppet towards (so "
+        f"that the first step after the velocity reset, from v = 0, is capped too; "
+        f"`fmu_src/valve_model/motion.py`). With c_oil = {study['c_oil']:.4g} N s2/m2, "
+        f"m = {study['mass']:.4g} kg and the largest sampled phase-2 speed "
+        f"{_num(study['v_max_oil'], '.4f')} m/s the cap acts somewhere in phase 2 for "
+        f"h > h_cap = m / (2 c_oil v_max) = {_sci(cap)} s (briefly after the reset the "
+        f"force-derived speed may exceed |v|, so the cap can act there a little below "
+        f"h_cap). Above h_cap the part of phase 2 where it acts is integrated with the "
+        f"capped step whatever h is and the rest with h; that boundary moves with h, so "
+        f"D(h) is not a smooth function of h there (for the largest h nearly all of phase 2 "
+        f"is capped and D(h) hardly changes), and those orders are not used. The same time "
+        f"scale m / (2 c_oil v) is what makes phase 2 stiff, so the asymptotic range begins "
+        f"only below h_cap. (The paper's RK4 has no cap and would be unstable there.)",
         "**Rounding (from below).** Each RK4 step rounds the state and the time; an "
         "estimate of the accumulated rounding of an event instant t reached after N steps "
         "is eps t N (eps = 2.2e-16), the *rounding level* column. Differences at or below "
@@ -1100,14 +1105,15 @@ def _differences(doc, ctx, params4, params2):
         "continuous F(t): an effect of the order of one communication step, quantified in the "
         "step-size section; the tables use the finest step.",
         f"**Oil-phase step cap.** Not in the paper: the model shortens an oil-phase step "
-        f"where 2 c_oil |v| h / m would exceed 1, to keep RK4 stable. At the default "
+        f"where 2 c_oil s h / m would exceed 1 (s: the larger of |v| and the speed the net "
+        f"force drives towards), to keep RK4 stable. At the default "
         f"h = {h_def:g} s it is "
         + ("inactive" if study["h_cap"] is None or h_def <= study["h_cap"] else "active")
         + f" for 4 mm (h_cap = {_sci(study['h_cap'])} s) and "
         + ("inactive" if cap2 is None or h_def <= cap2 else
-           f"active for 2 mm (h_cap = {_sci(cap2)} s): where v exceeds "
+           f"active for 2 mm (h_cap = {_sci(cap2)} s): where s exceeds "
            f"m / (2 c_oil h) = {params2['m'] / (2 * c_oil(params2) * h_def):.4f} m/s the 2 mm "
-           f"oil phase runs with the capped step m / (2 c_oil v) instead of h")
+           f"oil phase runs with the capped step m / (2 c_oil s) instead of h")
         + (f". The 2 mm duration at the default h and at h / 4 differ by "
            f"{_sci(check2.get('difference'))} s (communication step "
            f"{study['comm_step']:g} s), so the cap does not limit the tables' accuracy."
