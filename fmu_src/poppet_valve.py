@@ -13,7 +13,8 @@ Interface
 - inputs (Real, continuous, absolute Pa): ``p_command`` (start p_ambient), ``p_upstream``
   (start 5e5);
 - outputs, computed in ``doStep`` only: ``x`` (m), ``v`` (m/s), ``phase`` (Integer:
-  0 seated, 1 air-controlled, 2 oil-controlled, 3 fully open), ``opening`` (x / x_stroke);
+  0 seated, 1 air-controlled, 2 oil-controlled, 3 fully open), ``opening`` (x / x_stroke),
+  ``x_max`` (m, the largest displacement so far);
 - parameters (Real, fixed): ``m k x_c f A_piston A_poppet A_stem A_piston1 d_orifice C_d
   rho_oil x_air x_stroke p_ambient g h``; calculated parameter ``c_oil`` (Eq. 8).
 
@@ -76,6 +77,8 @@ OUTPUT_DESCRIPTIONS = {
     "v": "Velocity of the poppet (opening positive)",
     "phase": "Phase: 0 seated, 1 air-controlled, 2 oil-controlled, 3 fully open",
     "opening": "Relative opening x / x_stroke",
+    "x_max": "Largest displacement reached so far (peak hold: shows an arrival at full "
+             "stroke even when the poppet leaves the collar within the same step)",
 }
 C_OIL_DESCRIPTION = ("Quadratic damping coefficient of the oil phase (Eq. 8), "
                      "rho_oil A_piston1 / 2 ((A_piston - A_stem) / (C_d A_or))^2")
@@ -95,7 +98,7 @@ class PoppetValve(Fmi2Slave):
         self._params = dict(defaults)
         self._inputs = {"p_command": self._params["p_ambient"],
                         "p_upstream": STANDARD_UPSTREAM_PRESSURE}
-        self._outputs = {"x": 0.0, "v": 0.0, "phase": SEATED, "opening": 0.0}
+        self._outputs = {"x": 0.0, "v": 0.0, "phase": SEATED, "opening": 0.0, "x_max": 0.0}
         self._start_time = 0.0
         self._model = None   # built at the end of initialization
         if self._error:
@@ -252,8 +255,8 @@ class PoppetValve(Fmi2Slave):
 
     def _publish(self):
         model, out = self._model, self._outputs
-        out["x"], out["v"], out["phase"], out["opening"] = (
-            model.x, model.v, int(model.phase), model.opening)
+        out["x"], out["v"], out["phase"], out["opening"], out["x_max"] = (
+            model.x, model.v, int(model.phase), model.opening, model.x_max)
 
     # --- FMU state ----------------------------------------------------------------------------
     def _get_fmu_state(self):
@@ -290,7 +293,7 @@ class PoppetValve(Fmi2Slave):
         if model is not None:
             self._publish()
         else:
-            self._outputs.update(x=0.0, v=0.0, phase=SEATED, opening=0.0)
+            self._outputs.update(x=0.0, v=0.0, phase=SEATED, opening=0.0, x_max=0.0)
 
     @staticmethod
     def _fmu_state_from_bytes(state):

@@ -52,6 +52,7 @@ def assert_same_run(fmu_traj, plain_traj, rel=1e-12, abs_=1e-15):
     np.testing.assert_allclose(fmu_traj.x, plain_traj.x, rtol=rel, atol=abs_)
     np.testing.assert_allclose(fmu_traj.v, plain_traj.v, rtol=rel, atol=abs_)
     np.testing.assert_array_equal(fmu_traj.phase, plain_traj.phase)
+    np.testing.assert_allclose(fmu_traj.x_max, plain_traj.x_max, rtol=rel, atol=abs_)
 
 
 def state_json(fmu):
@@ -91,13 +92,14 @@ def test_description_has_units_bounds_and_exact_defaults(valve_fmu):
     assert float(variables["p_upstream"].find("Real").get("start")) == 5e5
     assert variables["phase"].find("Integer") is not None
     assert variables["opening"].find("Real").get("unit") == "1"
+    assert variables["x_max"].find("Real").get("displayUnit") == "mm"
     assert variables["c_oil"].get("causality") == "calculatedParameter"
     index = {v.get("name"): str(i) for i, v in enumerate(root.find("ModelVariables"), 1)}
     outputs = root.find("ModelStructure/Outputs")
     assert {u.get("index"): u.get("dependencies") for u in outputs} == {
-        index[n]: "" for n in ("x", "v", "phase", "opening")}
+        index[n]: "" for n in ("x", "v", "phase", "opening", "x_max")}
     initial = {u.get("index") for u in root.find("ModelStructure/InitialUnknowns")}
-    assert initial == {index[n] for n in ("x", "v", "phase", "opening", "c_oil")}
+    assert initial == {index[n] for n in ("x", "v", "phase", "opening", "x_max", "c_oil")}
     experiment = root.find("DefaultExperiment").attrib
     assert float(experiment["stopTime"]) > 0 and float(experiment["stepSize"]) > 0
 

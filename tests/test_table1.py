@@ -40,3 +40,25 @@ def test_the_runs_used_the_model_bundled_in_the_fmu(reference_runs):
             origin = Path(modules[name])
             assert "resources" in origin.parts, f"{name} was loaded from {origin}"
         assert not traj.extra["preloaded"], "valve_model was imported before the FMU loaded"
+
+
+@pytest.mark.parametrize("case", ["no_oil", "full_oil"])
+def test_fmu_measurement_agrees_with_the_calibrations_exact_events(valve_fmu, case):
+    """One definition everywhere: the figures measured from the FMU's sampled outputs equal
+    the calibration's, taken from the model's exact events, to one communication step.
+
+    With no oil the poppet reaches the collar before the command pressure can hold it
+    there and leaves it within the same step; the peak-hold output x_max still shows the
+    arrival (phase and x alone do not)."""
+    from valve_model import load_calibration
+    from valve_tools.fmu_run import REFERENCE_CSV, simulate
+    from valve_tools.metrics import measure_opening
+    from valve_tools.reference import CASES
+    from valve_tools.validate import REFERENCE_INTERVAL
+
+    traj = simulate(valve_fmu, str(REFERENCE_CSV), stop_time=0.8,
+                    output_interval=REFERENCE_INTERVAL, start_values=CASES[case],
+                    fresh_process=True)
+    ours = measure_opening(traj).duration
+    exact = load_calibration()["figures"][f"duration_{case}"]
+    assert ours == pytest.approx(exact, abs=REFERENCE_INTERVAL)

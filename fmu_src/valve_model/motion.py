@@ -73,6 +73,7 @@ class ValveModel:
         self.x = 0.0          # m, displacement from the seat
         self.v = 0.0          # m/s, upward positive
         self.direction = 0    # 0 at rest, +1 opening, -1 closing
+        self.x_max = 0.0      # m, largest displacement so far (peak hold, sees events in a step)
         self.events = []      # [(time s, event name, velocity just before the event m/s)]
 
     # --- state --------------------------------------------------------------------------
@@ -94,11 +95,13 @@ class ValveModel:
 
     def get_state(self):
         return {"t": self.t, "x": self.x, "v": self.v, "direction": self.direction,
+                "x_max": self.x_max,
                 "events": [list(e) for e in self.events]}
 
     def set_state(self, state):
         self.t, self.x, self.v = float(state["t"]), float(state["x"]), float(state["v"])
         self.direction = int(state["direction"])
+        self.x_max = float(state["x_max"])
         self.events = [tuple(e) for e in state["events"]]
 
     def event_time(self, name):
@@ -174,7 +177,10 @@ class ValveModel:
         sliver = 1e-12 * max(1.0, abs(t_end))
         events = self.events
         t, x, v, d = self.t, self.x, self.v, self.direction
+        x_max = self.x_max
         while t < t_end:
+            if x > x_max:
+                x_max = x
             remaining = t_end - t
             step = remaining if remaining - h <= sliver else h  # no sliver of a step at the end
             if d == 0:  # at rest: seated, at full stroke, or stopped mid-stroke
@@ -211,7 +217,7 @@ class ValveModel:
                 # Keep |h da/dv| = 2 c |v| h / m <= 1, inside RK4's stability region, for the
                 # larger of |v| and the speed sqrt(|F|/c) that the present net force F drives
                 # it towards (from rest, |v| alone would allow any step).
-                net = (drive(t) - k * x - c * v * abs(v) - f * d) * p.m
+                net = drive(t) - k * x - c * v * abs(v) - friction  # N
                 speed = max(abs(v), math.sqrt(abs(net) / c))
                 stiff = 2.0 * c * speed * inv_m * step
                 if stiff > 1.0:
@@ -264,3 +270,4 @@ class ValveModel:
                 x, v = x_air, v_e
                 events.append((t, AIR_REGION, v_e))
         self.t, self.x, self.v, self.direction = t, x, v, d
+        self.x_max = max(x_max, x)

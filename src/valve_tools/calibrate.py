@@ -32,15 +32,16 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
-from valve_model import (FULL_STROKE, FULLY_OPEN, LEFT_SEAT, OIL_REACHED, FirstOrderRise,
+from valve_model import (FULL_STROKE, LEFT_SEAT, OIL_REACHED, FirstOrderRise,
                          STANDARD_UPSTREAM_PRESSURE, ValveModel, ValveParameters)
 from valve_model.parameters import (CALIBRATION_FILE, SEAT_DIAMETER, load_calibration,
                                     spring_precompression_for_crack)
 
+from .fmu_run import REFERENCE_CSV
 from .reference import ALL_FIGURES, CASES
 
 REPO = Path(__file__).resolve().parents[2]
-EXAMPLE_CSV = REPO / "examples" / "reference_command_pressure.csv"
+EXAMPLE_CSV = REFERENCE_CSV
 RESULTS_MD = REPO / "docs" / "calibration-results.md"
 
 
@@ -117,7 +118,7 @@ def opening_figures(params, command, p_upstream=STANDARD_UPSTREAM_PRESSURE):
     """Exact figures of one opening from the model's events (definitions: metrics.py)."""
     model = ValveModel(params)
     t_limit = command.time_at(0.999 * command.p_supply) + MAX_OPENING_TIME
-    while model.phase != FULLY_OPEN and model.t < t_limit:
+    while model.x_max < params.x_stroke and model.t < t_limit:
         model.advance(model.t + 0.01, command, p_upstream)
     t_open, t_full = model.event_time(LEFT_SEAT), model.event_time(FULL_STROKE)
     t_switch = model.event_time(OIL_REACHED)

@@ -45,6 +45,7 @@ UNITS = {
 #: name -> (unit, display unit, min, max); None: no bound.
 OUTPUT_UNITS = {
     "x": ("m", "mm", 0.0, None),
+    "x_max": ("m", "mm", 0.0, None),
     "v": ("m/s", "", None, None),
     "opening": ("1", "", 0.0, 1.0),
     "c_oil": ("N.s2/m2", "", 0.0, None),

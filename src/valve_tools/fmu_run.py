@@ -29,7 +29,9 @@ from pathlib import Path
 import numpy as np
 
 SRC_DIR = Path(__file__).resolve().parents[1]
-OUTPUTS = ("x", "v", "phase", "opening")
+#: The reference command-pressure history written by valve-calibrate (absolute Pa).
+REFERENCE_CSV = SRC_DIR.parent / "examples" / "reference_command_pressure.csv"
+OUTPUTS = ("x", "v", "phase", "opening", "x_max")
 PROVENANCE_MODULES = ("valve_model", "poppet_valve", "pythonfmu")
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
@@ -200,23 +202,28 @@ def simulate(fmu_path, p_command, p_upstream=5e5, *, stop_time, output_interval,
         result, messages, wall = _run(fmu_path, table, stop_time, output_interval,
                                       start_values)
         extra = {}
-    from .metrics import Trajectory  # after the FMU: metrics imports valve_model
-
     defaults, units, factors = _defaults(fmu_path)
     params = dict(defaults)
     for name, value in (start_values or {}).items():
         params[name] = _si(value, units.get(name), factors)
-    times = np.asarray(result["time"], dtype=float)
-    extra.update(messages=messages, wall_time=wall, steps=max(len(times) - 1, 0),
+    extra.update(messages=messages, wall_time=wall, steps=max(len(result["time"]) - 1, 0),
                  input_table=table, parameters=params)
+    return trajectory(result, table, params, f"FMU {Path(fmu_path).name} via fmpy", extra)
+
+
+def trajectory(result, table, params, source, extra=None):
+    """A ``metrics.Trajectory`` from fmpy's result, the input table and the parameters."""
+    from .metrics import Trajectory  # only now: metrics imports valve_model
+
+    times = np.asarray(result["time"], dtype=float)
     return Trajectory(time=times, x=np.asarray(result["x"], dtype=float),
                       v=np.asarray(result["v"], dtype=float),
                       phase=np.asarray(result["phase"]).astype(int),
                       p_command=held_values(table, "p_command", times),
                       p_upstream=held_values(table, "p_upstream", times),
                       p_ambient=params["p_ambient"], x_air=params["x_air"],
-                      x_stroke=params["x_stroke"], source=f"FMU {Path(fmu_path).name} via fmpy",
-                      extra=extra)
+                      x_stroke=params["x_stroke"], source=source,
+                      x_max=np.asarray(result["x_max"], dtype=float), extra=dict(extra or {}))
 
 
 # --- direct control of one instance -------------------------------------------------------
@@ -272,6 +279,11 @@ class FmuInstance:
     def slave(self):
         """The fmpy ``FMU2Slave``."""
         return self._slave
+
+    @property
+    def unzipdir(self):
+        """The folder the FMU was extracted into (removed when the instance is closed)."""
+        return self._unzipdir
 
     def _call(self, function, *args):
         from fmpy.fmi1 import FMICallException
@@ -376,6 +388,13 @@ def _fresh_main(request_json):
         report.update(error=str(exc), messages=exc.messages)
     report["modules"] = module_origins()
     sys.stdout.write(json.dumps(report))
+    sys.stdout.flush()
+    # Leave without the interpreter's and the C library's exit handlers: pythonfmu 0.7.0's
+    # binary has a destructor (finalizePythonInterpreter) that reads an object its own
+    # static destructor freed just before (valgrind: "Invalid read ... free'd in
+    # __run_exit_handlers"), which aborts about every other process at exit with
+    # "corrupted double-linked list", after all the work is done.
+    os._exit(0)
 
 
 _FRESH_SCRIPT = (

@@ -9,7 +9,10 @@ uniform communication grid. The definitions:
 - **crack pressure**: command pressure (gauge) applied at the crack instant.
 - **switch instant** ``t_switch``: the poppet reaches x_air (oil meets the orifice),
   located between samples by the last air-phase velocity.
-- **full-stroke instant** ``t_full``: the poppet reaches x_stroke, located likewise.
+- **full-stroke instant** ``t_full``: the poppet first reaches x_stroke, located likewise.
+  It is found from the peak-hold output ``x_max``: where the net force cannot hold the
+  poppet at the collar (no oil, early in the command-pressure rise) it leaves again
+  within the same step, and neither ``x`` nor ``phase`` shows the arrival.
 - **opening duration**: t_full - t_open.
 - **rate at the end of phase 1**: the velocity on arrival at x_air (just before the
   velocity reset), extrapolated from the last two air-phase samples.
@@ -40,6 +43,7 @@ class Trajectory:
     x_air: float
     x_stroke: float
     source: str = ""
+    x_max: Optional[np.ndarray] = None  # m, peak hold (FMU output x_max); None: use phase
     extra: dict = field(default_factory=dict)
 
 
@@ -83,7 +87,8 @@ def measure_opening(traj: Trajectory) -> OpeningFigures:
         return OpeningFigures(None, None, None, None, None, None, None)
     t_open = float(traj.time[moving - 1])
     crack = float(traj.p_command[moving - 1] - traj.p_ambient)
-    full = _first(traj.phase == FULLY_OPEN)
+    full = _first(traj.phase == FULLY_OPEN if traj.x_max is None
+                  else traj.x_max >= traj.x_stroke)
     t_full = _arrival(traj, full, traj.x_stroke)[0] if full is not None else None
     t_switch = rate1 = rate2 = None
     if traj.x_air < traj.x_stroke and traj.x_air > 0.0:

@@ -14,14 +14,15 @@ from .metrics import Trajectory
 
 
 def _record(model, p_c, p_u, rows):
-    rows.append((model.t, model.x, model.v, model.phase, p_c, p_u))
+    rows.append((model.t, model.x, model.v, model.phase, p_c, p_u, model.x_max))
 
 
 def _trajectory(rows, params, source):
     arr = np.array(rows, dtype=float)
     return Trajectory(time=arr[:, 0], x=arr[:, 1], v=arr[:, 2], phase=arr[:, 3].astype(int),
                       p_command=arr[:, 4], p_upstream=arr[:, 5], p_ambient=params.p_ambient,
-                      x_air=params.x_air, x_stroke=params.x_stroke, source=source)
+                      x_air=params.x_air, x_stroke=params.x_stroke, source=source,
+                      x_max=arr[:, 6])
 
 
 def run_sampled(params, p_command, p_upstream, stop_time, step):

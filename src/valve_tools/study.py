@@ -98,14 +98,13 @@ from typing import Optional
 
 import numpy as np
 
-from .fmu_run import OUTPUTS, FmuInstance, FmuRunError, held_values, input_table, module_origins
+from .fmu_run import (OUTPUTS, REFERENCE_CSV, FmuInstance, FmuRunError, input_table,
+                      module_origins, trajectory)
 
 REPO = Path(__file__).resolve().parents[2]
-#: The reference command-pressure history (as in validate.py, which imports valve_model).
-DEFAULT_CSV = REPO / "examples" / "reference_command_pressure.csv"
+DEFAULT_CSV = REFERENCE_CSV
 STUDY_INTERVAL = 1e-4  # s, communication step of studies (see the module docstring)
 STOP_TIME = 1.0        # s, as validate.py
-FULLY_OPEN = 3         # valve_model.FULLY_OPEN (not imported here: see the docstring)
 
 #: The measured figures tabulated: key of OpeningFigures, label, display unit, SI -> display.
 FIGURES = (
@@ -388,7 +387,7 @@ class _LoadedFmu:
         self.instance = FmuInstance(path, instance_name=f"study-{os.getpid()}")
         self.instance.__enter__()
         atexit.register(self.instance.__exit__, None, None, None)
-        self.unzipdir = self.instance._unzipdir
+        self.unzipdir = self.instance.unzipdir
         origins = module_origins()
         self.model_origin = origins.get("valve_model")
         root = os.path.realpath(self.unzipdir) + os.sep
@@ -401,7 +400,7 @@ class _LoadedFmu:
                 f"{self.unzipdir} (modules are cached by name). Run studies in processes that "
                 f"have not imported valve_model (workers of a fresh cluster; for a second FMU "
                 f"build, restart the workers)")
-        self.phase_vr = self.instance.variables["phase"].valueReference
+        self.x_max_vr = self.instance.variables["x_max"].valueReference
         self.used = False
         self.worker = f"{os.uname().nodename}:{os.getpid()}"
 
@@ -409,7 +408,7 @@ class _LoadedFmu:
         from fmpy import simulate_fmu
         from fmpy.fmi1 import FMICallException
 
-        from .metrics import Trajectory, measure_opening  # after the FMU (valve_model)
+        from .metrics import measure_opening  # after the FMU (it imports valve_model)
 
         inst = self.instance
         started = time.perf_counter()
@@ -421,10 +420,12 @@ class _LoadedFmu:
         table = job.table.copy()
         if case.p_upstream is not None:
             table["p_upstream"] = case.p_upstream
-        slave, phase_vr = inst.slave, [self.phase_vr]
+        slave, x_max_vr = inst.slave, [self.x_max_vr]
+        params = {**job.defaults, **case.start_values}
+        x_stroke = params["x_stroke"]
 
         def until_full_stroke(_time, _recorder):  # False ends fmpy's loop
-            return slave.getInteger(phase_vr)[0] != FULLY_OPEN
+            return slave.getReal(x_max_vr)[0] < x_stroke
 
         step_finished = until_full_stroke if job.stop_at_full_stroke else None
         try:
@@ -436,24 +437,17 @@ class _LoadedFmu:
         except FMICallException as exc:
             raise FmuRunError(f"{exc}", inst.messages) from None
         times = np.asarray(result["time"], dtype=float)
-        phase = np.asarray(result["phase"]).astype(int)
         errors = [m for m in inst.messages if m[0] in ("ERROR", "FATAL", "DISCARD")]
         if errors:
             raise FmuRunError("the FMU reported errors", inst.messages)
         ended = times.size and (math.isclose(times[-1], job.stop_time, rel_tol=1e-9,
                                              abs_tol=1e-15)
-                                or (job.stop_at_full_stroke and phase[-1] == FULLY_OPEN))
+                                or (job.stop_at_full_stroke and result["x_max"][-1] >= x_stroke))
         if not ended:
             reached = float(times[-1]) if times.size else float("nan")
             raise FmuRunError(f"the FMU stopped at t = {reached!r} s before stop_time = "
                               f"{job.stop_time!r} s", inst.messages)
-        params = {**job.defaults, **case.start_values}
-        traj = Trajectory(time=times, x=np.asarray(result["x"], dtype=float),
-                          v=np.asarray(result["v"], dtype=float), phase=phase,
-                          p_command=held_values(table, "p_command", times),
-                          p_upstream=held_values(table, "p_upstream", times),
-                          p_ambient=params["p_ambient"], x_air=params["x_air"],
-                          x_stroke=params["x_stroke"], source="valve-study")
+        traj = trajectory(result, table, params, "valve-study")
         figures = measure_opening(traj).as_dict()
         return figures, len(times) - 1, time.perf_counter() - started
 

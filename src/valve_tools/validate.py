@@ -11,12 +11,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from .fmu_run import simulate
+from .fmu_run import REFERENCE_CSV, simulate
 from .metrics import measure_opening
 from .reference import ALL_FIGURES
 
 REPO = Path(__file__).resolve().parents[2]
-DEFAULT_CSV = REPO / "examples" / "reference_command_pressure.csv"
+DEFAULT_CSV = REFERENCE_CSV
 ORIFICES = {"4mm": 4e-3, "2mm": 2e-3}
 #: Communication step of the reference runs: the poppet leaves the seat at a communication
 #: point, so the crack instant and pressure are resolved to one step (dp/dt * 1e-5 s is
