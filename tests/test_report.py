@@ -11,11 +11,12 @@ import struct
 import zlib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from valve_tools import report
 from valve_tools.fmu_run import simulate
-from valve_tools.metrics import measure_opening
+from valve_tools.metrics import FULLY_OPEN, measure_opening
 from valve_tools.reference import ALL_FIGURES, CASES
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -89,14 +90,17 @@ def test_table_numbers_match_a_direct_measurement(quick_report, valve_fmu):
     markdown = (quick_report / "report.md").read_text(encoding="utf-8")
     settings = data["settings"]
     assert settings["mode"] == "quick"
-    measured = {}
+    measured, runs = {}, {}
     for case in ("4mm", "no_oil"):
         traj = simulate(valve_fmu, data["command_csv"], stop_time=settings["stop_time"],
                         output_interval=settings["reference_step"],
                         start_values=dict(CASES[case]), fresh_process=True)
         fig = measure_opening(traj)
+        runs[case] = traj, fig
         suffix = "no_oil" if case == "no_oil" else case
         measured[f"duration_{suffix}"] = fig.duration
+        assert data["cases"][case]["duration"] == pytest.approx(fig.duration, rel=1e-12)
+        assert data["cases"][case]["t_full"] == pytest.approx(fig.t_full, rel=1e-12)
         if case == "4mm":
             measured.update(crack_pressure_4mm=fig.crack_pressure,
                             rate_end_phase1_4mm=fig.rate_end_phase1,
@@ -150,3 +154,32 @@ def test_html_is_self_contained(quick_report):
     assert page.count("<img ") == len(list(quick_report.glob("*.png")))
     for title in ("Table 1:", "Table 2:", "Table 4:"):
         assert f"<caption>{title}" in page
+
+
+def no_oil_held_sentence(markdown):
+    hits = [p for p in markdown.split("\n\n") if p.startswith("With no oil the poppet")]
+    assert len(hits) <= 1, hits
+    return hits[0] if hits else None
+
+
+def test_no_oil_note_gives_the_first_arrival_and_the_held_instant(quick_report, valve_fmu):
+    """Table 4's no-oil note: duration to the first arrival (x_max), held from a later sample."""
+    data = json.loads((quick_report / "report.json").read_text(encoding="utf-8"))
+    markdown = (quick_report / "report.md").read_text(encoding="utf-8")
+    settings = data["settings"]
+    traj = simulate(valve_fmu, data["command_csv"], stop_time=settings["stop_time"],
+                    output_interval=settings["reference_step"],
+                    start_values=dict(CASES["no_oil"]), fresh_process=True)
+    fig = measure_opening(traj)
+    held = float(traj.time[np.flatnonzero(traj.phase == FULLY_OPEN)[0]])
+    # the first arrival is the one measured: at it x_max reaches x_stroke
+    assert traj.x_max[traj.time >= fig.t_full][0] >= traj.x_stroke
+    note = no_oil_held_sentence(markdown)
+    if held > fig.t_full + settings["reference_step"]:
+        assert note is not None, "the no-oil note is missing"
+        assert f"collar at {fig.t_full:.4f} s ({fig.duration:.4f} s after the crack)" in note
+        assert f"held only from {held:.4f} s ({held - fig.t_open:.4f} s after" in note
+        assert "taken to the first arrival" in note
+        assert data["figures"]["duration_no_oil"] == pytest.approx(fig.duration, rel=1e-12)
+    else:
+        assert note is None, note

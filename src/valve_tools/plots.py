@@ -353,16 +353,18 @@ def _plain_formatter(values):
 def fillings_figure(cases, path):
     """Table 4's cases: displacement against time for the oil fillings (4 mm orifice).
 
-    ``cases``: list of (label, trajectory, figures, first arrival at x_stroke or None).
-    A first arrival before ``figures.t_full`` (the poppet reached the collar but was not
-    held) is marked.
+    ``cases``: list of (label, trajectory, figures, held), ``held`` the instant (s) the
+    poppet is first held at the collar if later than ``figures.t_full`` (the first
+    arrival), else None; it is marked.
     """
     fig, axes = _new_figure(7.6, 4.4)
     ax = axes[0, 0]
     colours = ["#b00020", "#1f3f9f", "#2a7f2a", "#555555"]
     t_start, t_end = None, 0.0
-    for (label, traj, figures, arrival), colour in zip(cases, colours):
+    for (label, traj, figures, held), colour in zip(cases, colours):
         t0, t1 = _window(figures, float(traj.time[-1]), pad=0.1)
+        if held is not None:
+            t1 = min(float(traj.time[-1]), max(t1, held + (t1 - t0) * 0.2))
         t_end = max(t_end, t1)
         t_start = t0 if t_start is None else min(t_start, t0)
         keep = traj.time <= t1
@@ -372,10 +374,10 @@ def fillings_figure(cases, path):
                 label=f"{label}{duration}")
         if figures.t_full is not None:
             ax.axvline(figures.t_full, color=colour, ls="--", lw=0.8)
-        if arrival is not None and figures.t_full is not None and arrival < figures.t_full - 1e-9:
-            ax.plot([arrival], [traj.x_stroke * 1e3], "v", color=colour, ms=7,
-                    label=f"  first arrival at x_stroke, not held: "
-                          f"{arrival - figures.t_open:.4f} s after the crack")
+        if held is not None:
+            ax.plot([held], [traj.x_stroke * 1e3], "v", color=colour, ms=7,
+                    label=f"  first held at x_stroke: {held - figures.t_open:.4f} s "
+                          f"after the crack")
     if cases and cases[0][2].t_open is not None:
         ax.axvline(cases[0][2].t_open, color="0.3", ls="--", lw=0.8, label="crack instant")
     ax.set_xlim(t_start or 0.0, t_end)

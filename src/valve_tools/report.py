@@ -43,6 +43,7 @@ CALIBRATION_MEMBER = "resources/valve_model/reference_calibration.json"
 TABLE_1_KEYS = tuple(fig.key for fig in TABLE_1)
 TABLE_2_KEYS = tuple(fig.key for fig in TABLE_2)
 TABLE_4_KEYS = tuple(fig.key for fig in TABLE_4)
+_CASE_SHORT = {"no_oil": "no oil", "full_oil": "chamber 2 fully filled"}
 CASE_TITLES = {
     "4mm": "4 mm orifice, x_air = 15 mm",
     "2mm": "2 mm orifice, x_air = 15 mm",
@@ -162,25 +163,22 @@ def stroke_extrapolation_error(traj):
     return float(abs(0.5 * acc * dt * dt / v0))
 
 
-def first_stroke_arrival(traj):
-    """Instant (s) the poppet first reaches x_stroke, held there or not; None if never.
+def first_held(traj):
+    """Instant (s) of the first sample in phase "fully open" (held at the collar), or None.
 
-    ``metrics.measure_opening`` takes the first sample in phase "fully open". If the
-    collar stops the poppet but the net force pulls it back at once (no oil: the poppet
-    overshoots the force balance), the poppet leaves x_stroke within the same
-    communication step and no sample is "fully open" until a later arrival. Here: the
-    first step j in which the poppet moving up (v > 0 at j-1) ends stopped or moving down
-    (v <= 0 at j) and the extrapolation from j-1 reaches x_stroke within the step; the
-    instant is that extrapolation, like ``metrics``.
+    ``metrics`` takes the full stroke at the first arrival at x_stroke (from ``x_max``);
+    with no oil the poppet is not held there at once, and this is when it first is.
     """
-    t, x, v = traj.time, traj.x, traj.v
-    dt = np.diff(t)
-    hits = np.flatnonzero((v[:-1] > 0.0) & (v[1:] <= 0.0)
-                          & (x[:-1] + v[:-1] * dt >= traj.x_stroke * (1.0 - 1e-9)))
-    if not hits.size:
+    j = np.flatnonzero(traj.phase == FULLY_OPEN)
+    return float(traj.time[j[0]]) if j.size else None
+
+
+def held_later(traj, fig):
+    """``first_held`` if it comes more than one sample after the measured full stroke."""
+    held = first_held(traj)
+    if held is None or fig.t_full is None or len(traj.time) < 2:
         return None
-    j = int(hits[0])
-    return float(t[j] + min((traj.x_stroke - x[j]) / v[j], dt[j]))
+    return held if held > fig.t_full + (traj.time[1] - traj.time[0]) else None
 
 
 def crack_quantization(traj):
@@ -611,10 +609,10 @@ def build_report(fmu, output, command_csv=None, quick=False, log=_log):
         output / "fig6_command_pressure.png", min(t_end6, float(ref.time[-1])),
         supply=curve.p_supply).name
     pngs["fig7"] = plots.step_study_figure(study, output / "fig7_step_study.png").name
-    arrivals = {case: first_stroke_arrival(runs[case]) for case in CASES}
-    fills = [(label, runs[case], per_case[case], arrivals[case]) for label, case in (
-        ("no oil (x_air = 30 mm)", "no_oil"), ("x_air = 15 mm (standard reference)", "4mm"),
-        ("fully filled (x_air = 0)", "full_oil"))]
+    fills = [(label, runs[case], per_case[case], held_later(runs[case], per_case[case]))
+             for label, case in (("no oil (x_air = 30 mm)", "no_oil"),
+                                 ("x_air = 15 mm (standard reference)", "4mm"),
+                                 ("fully filled (x_air = 0)", "full_oil"))]
     pngs["table4"] = plots.fillings_figure(fills, output / "table4_fillings.png").name
     log(f"  plots: {time.perf_counter() - started:.1f} s")
 
@@ -623,7 +621,7 @@ def build_report(fmu, output, command_csv=None, quick=False, log=_log):
         "settings": settings, "prov": prov, "bundled": bundled, "curve": curve,
         "command_csv": command_csv, "csv_note": csv_note, "csv_mismatch": csv_mismatch,
         "figures": figures, "runs": runs, "per_case": per_case, "study": study,
-        "comm_study": comm_study, "pngs": pngs, "arrivals": arrivals, "elapsed": elapsed,
+        "comm_study": comm_study, "pngs": pngs, "elapsed": elapsed,
         "specs": SPECS,
         "repo_calibration": _repo_calibration(), "commit": git_commit(),
     }
@@ -649,8 +647,7 @@ def report_data(ctx):
         "module_origins": ctx["runs"]["4mm"].extra.get("modules"),
         "calibration": ctx["bundled"],
         "figures": ctx["figures"],
-        "cases": {case: {"start_values": CASES[case], **fig.as_dict(),
-                         "first_stroke_arrival": ctx["arrivals"][case]}
+        "cases": {case: {"start_values": CASES[case], **fig.as_dict()}
                   for case, fig in ctx["per_case"].items()},
         "step_study": study,
         "communication_steps": ctx["comm_study"],
@@ -661,7 +658,7 @@ def report_data(ctx):
 
 def compose(ctx):
     """The report's content (``Document``) from the measured data."""
-    s, figures, per_case, runs = ctx["settings"], ctx["figures"], ctx["per_case"], ctx["runs"]
+    s, runs = ctx["settings"], ctx["runs"]
     study, prov, bundled = ctx["study"], ctx["prov"], ctx["bundled"]
     params4 = runs["4mm"].extra["parameters"]
     params2 = runs["2mm"].extra["parameters"]
@@ -745,13 +742,6 @@ def _summary(doc, ctx):
                         for d, k in worst[:3])
         items.append(f"Largest relative differences to the paper's simulation: {top}. The "
                      f"causes are in *Known differences from the paper*.")
-    for case, key, arrival, duration in _bounces(ctx):
-        ref = ALL_FIGURES[key]
-        items.append(f"{ref.table}, {ref.label}: the poppet bounces off the collar; measured "
-                     f"to the first arrival at x_stroke the duration is {duration:.4f} s "
-                     f"({_num(_rel(duration, ref.simulation), '+.1f')} % to the paper's "
-                     f"{ref.simulation:g} s), to the instant it is held (the metrics' "
-                     f"definition, in the table) {figures[key]:.4f} s.")
     study = ctx["study"]
     used = study["order_used_h"]
     items.append("Step-size study (4 mm, through the FMU): observed order of convergence of the "
@@ -777,29 +767,18 @@ def _tables(doc, ctx):
     doc.table(TABLE_HEADER, table_rows(figures, TABLE_2_KEYS),
               "Table 2: opening rate at the end of the 1st phase and during the 2nd phase "
               "(mean rate from x_air to x_stroke)")
-    rows4 = table_rows(figures, TABLE_4_KEYS)
-    bounces = _bounces(ctx)
-    for case, key, arrival, duration in bounces:
-        ref = ALL_FIGURES[key]
-        diff = duration - ref.simulation
-        rows4.append((f"{ref.label}, first arrival at x_stroke (not held) (s)", "-",
-                      f"{ref.simulation:.4f}", f"{duration:.5f}", f"{diff:.5f}",
-                      f"{100.0 * diff / ref.simulation:+.2f} %", "-"))
-    doc.table(TABLE_HEADER, rows4,
+    doc.table(TABLE_HEADER, table_rows(figures, TABLE_4_KEYS),
               "Table 4: minimum and maximum opening duration with the 4 mm orifice")
-    for case, key, arrival, duration in bounces:
+    for case in ("no_oil", "full_oil"):
         fig = ctx["per_case"][case]
-        doc.para(f"**Table 4, {CASE_TITLES[case]}: the poppet bounces off the collar.** It "
-                 f"first reaches x_stroke at {arrival:.5f} s, {duration:.5f} s after the crack, "
-                 f"but is not held: the collar stops it, and at that instant the spring force "
-                 f"k (x_c + x_stroke) exceeds the pressure force plus friction (the air phase "
-                 f"overshoots the force balance), so it falls back and is held only from "
-                 f"{fig.t_full:.5f} s. `metrics.measure_opening` takes the first sample in "
-                 f"phase \"fully open\", so the table's figure is the second arrival "
-                 f"({fig.duration:.5f} s). The paper's computation ends at the first arrival "
-                 f"(\"the computations are made until x = x_stroke\"), and the calibration, "
-                 f"which reads the model's exact events, uses the first arrival too: the row "
-                 f"*first arrival* is the figure comparable with the paper.")
+        held = held_later(ctx["runs"][case], fig)
+        if held is not None:
+            doc.para(f"With {_CASE_SHORT[case]} the poppet reaches the collar at "
+                     f"{fig.t_full:.4f} s ({fig.duration:.4f} s after the crack), before the "
+                     f"command pressure can hold it there, leaves it and is held only from "
+                     f"{held:.4f} s ({held - fig.t_open:.4f} s after the crack, the first "
+                     f"sample in phase \"fully open\"); the duration, like the paper's (whose "
+                     f"computation ends at x = x_stroke), is taken to the first arrival.")
     rows = []
     for case, fig in ctx["per_case"].items():
         rows.append((CASE_TITLES[case], _num(fig.t_open, ".5f"), _num(fig.t_switch, ".5f"),
@@ -810,17 +789,6 @@ def _tables(doc, ctx):
               "Event instants of every case (time from the start of the command-pressure "
               "rise; for no oil the phase-1 rate is the arrival speed at the measured full "
               "stroke)")
-
-
-def _bounces(ctx):
-    """Cases whose first arrival at x_stroke comes before the measured full-stroke instant."""
-    out = []
-    for case, key in (("no_oil", "duration_no_oil"), ("full_oil", "duration_full_oil")):
-        fig, arrival = ctx["per_case"][case], ctx["arrivals"][case]
-        if (arrival is not None and fig.t_full is not None and fig.t_open is not None
-                and arrival < fig.t_full - 1e-9):
-            out.append((case, key, arrival, arrival - fig.t_open))
-    return out
 
 
 def _plots(doc, ctx):
@@ -1047,25 +1015,21 @@ def _differences(doc, ctx, params4, params2):
     weights = ctx["bundled"].get("weights")
     v2 = _phase2_speed_range(runs["4mm"], per_case["4mm"])
     v2b = _phase2_speed_range(runs["2mm"], per_case["2mm"])
-    bounce_no_oil = next((d for case, _, _, d in _bounces(ctx) if case == "no_oil"), None)
     h_def = params4["h"]
     cap2 = step_cap(runs["2mm"])
     check2 = study.get("check_2mm") or {}
     items = [
-        f"**Table 2's 1.31 m/s and Table 4's 0.024 s cannot both be met.** Under Eq. (11) with "
-        f"c = 0 in the air phase no non-decreasing command-pressure history gives both a rate "
-        f"of 1.31 m/s on arrival at x = 15 mm and a no-oil opening of 0.024 s: even a step in "
-        f"force at the crack instant needs at least about 1.69 m/s at 15 mm for a 0.024 s "
-        f"full stroke (the project's notes on the paper, checked by simulation). A calibration "
-        f"has to trade the two off"
+        "**Table 2's 1.31 m/s and Table 4's 0.024 s cannot both be met.** Under Eq. (11) with "
+        "c = 0 in the air phase no non-decreasing command-pressure history gives both a rate "
+        "of 1.31 m/s on arrival at x = 15 mm and a no-oil opening of 0.024 s: even a step in "
+        "force at the crack instant needs at least about 1.69 m/s at 15 mm for a 0.024 s "
+        "full stroke (the project's notes on the paper, checked by simulation). A calibration "
+        "has to trade the two off"
         + (f" (weights: rate {weights.get('rate_end_phase1_4mm')}, no-oil duration "
            f"{weights.get('duration_no_oil')})" if weights else "")
         + f"; here the rate is {_num(rate1, '.3f')} m/s ({_num(_rel(rate1, 1.31), '+.1f')} %) "
-        + (f"and the no-oil duration to the first arrival at x_stroke {bounce_no_oil:.4f} s "
-           f"({_num(_rel(bounce_no_oil, 0.024), '+.1f')} %; {_num(no_oil, '.4f')} s to the "
-           f"instant it is held, see Table 4)." if bounce_no_oil is not None else
-           f"and the no-oil duration {_num(no_oil, '.4f')} s "
-           f"({_num(_rel(no_oil, 0.024), '+.1f')} %)."),
+          f"and the no-oil duration {_num(no_oil, '.4f')} s "
+          f"({_num(_rel(no_oil, 0.024), '+.1f')} %).",
         f"**The 2 mm phase-two rate (0.02 m/s) is incompatible with the 0.5776 s duration.** "
         f"As a mean rate over the {stroke2:g} mm of phase 2 it takes "
         f"{stroke2 * 1e-3 / 0.02:.2f} s (0.6 s even at 0.025 m/s, the largest value that rounds "
