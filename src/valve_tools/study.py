@@ -101,7 +101,6 @@ import numpy as np
 from .fmu_run import (OUTPUTS, REFERENCE_CSV, FmuInstance, FmuRunError, input_table,
                       module_origins, trajectory)
 
-REPO = Path(__file__).resolve().parents[2]
 DEFAULT_CSV = REFERENCE_CSV
 STUDY_INTERVAL = 1e-4  # s, communication step of studies (see the module docstring)
 STOP_TIME = 1.0        # s, as validate.py
@@ -539,12 +538,6 @@ class StudyResult:
     @property
     def failures(self):
         return [r for r in self.results if r.status == "error"]
-
-    def to_markdown(self, title="Parameter study"):
-        return format_markdown(self, title)
-
-    def write(self, out_dir, name="study", plot=True, figure="duration", title=None):
-        return write_outputs(self, out_dir, name=name, plot=plot, figure=figure, title=title)
 
 
 def _relative(figures, base):
