@@ -926,9 +926,10 @@ def parse_variation(text, conventions=None):
 def main(argv=None):
     parser = argparse.ArgumentParser(
         prog="valve-study", description=__doc__.split("\n\n")[0],
-        epilog="Levels: -10%% (fraction of the reference), 0.002 (SI), 2mm or 4.5bar (display "
-               "unit). Example: valve-study --vary x_air=-10%%,-30%%,-50%% --vary "
-               "k=-10%%,-30%%,-50%% --spring-hold preload")
+        # argparse %-formats help strings and the usage, not the description or the epilog
+        epilog="Levels: -10% (fraction of the reference), 0.002 (SI), 2mm or 4.5bar (display "
+               "unit). Example: valve-study --vary x_air=-10%,-30%,-50% --vary "
+               "k=-10%,-30%,-50% --spring-hold preload")
     parser.add_argument("--fmu", default="valve.fmu", help="FMU to run (default ./valve.fmu)")
     parser.add_argument("--input", default=str(DEFAULT_CSV),
                         help="command-pressure CSV (time,p_command; Pa absolute)")
