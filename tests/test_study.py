@@ -9,6 +9,8 @@ instance: the figures must be the same floats.
 
 import csv
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -134,3 +136,34 @@ def test_distributed_study_equals_serial_runs_and_reports_a_failure(valve_fmu, c
     assert [row["status"] for row in rows] == ["ok"] * 5 + ["error"]
     assert math.isclose(float(rows[1]["duration (SI)"]), x_air.figures["duration"])
     assert paths["plot"].stat().st_size > 1000
+    assert "tornado plot: `small-tornado.png`" in text
+
+
+def test_grid_only_study_writes_no_plot_says_why_and_removes_a_stale_one(valve_fmu,
+                                                                        command_csv, tmp_path):
+    # valve-study in a fresh process (serial: it must not have imported valve_model)
+    out = tmp_path / "out"
+    out.mkdir()
+    stale = out / "grid-tornado.png"
+    stale.write_bytes(b"a plot of an earlier study")
+    proc = subprocess.run(
+        [sys.executable, "-m", "valve_tools.study", "--fmu", str(valve_fmu), "--input",
+         str(command_csv), "--grid", "x_air=-10%", "--grid", "k=-10%", "--scheduler", "serial",
+         "--quiet", "--out", str(out), "--name", "grid"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert not stale.exists()
+    assert sorted(p.name for p in out.iterdir()) == ["grid.csv", "grid.md"]
+    written = proc.stdout.strip().splitlines()[-1]
+    assert written.startswith("written: ") and "grid-tornado.png" not in written.split(";")[0]
+    assert study.NO_TORNADO in written and f"removed {stale}" in written
+    markdown = (out / "grid.md").read_text(encoding="utf-8")
+    assert f"- {study.NO_TORNADO}" in markdown
+    assert markdown in proc.stdout  # the same Markdown on stdout and in the file
+
+
+def test_help_shows_single_percent_signs(capsys):
+    with pytest.raises(SystemExit):
+        study.main(["--help"])
+    text = capsys.readouterr().out
+    assert "-10% (fraction of the reference)" in text and "%%" not in text

@@ -6,7 +6,8 @@ case through the FMU under the reference command-pressure history, measure the o
 with ``valve_tools.metrics.measure_opening`` and tabulate the opening duration, the crack
 pressure, the rate at the end of phase 1 and the phase-2 rate, each also relative to the
 baseline (the standard reference itself, always run first). Outputs: CSV, Markdown and a
-tornado plot (PNG) of the one-at-a-time cases (``write_outputs``).
+tornado plot (PNG) of the one-at-a-time cases (``write_outputs``; a study with none, such
+as a grid of several quantities, gets no plot, and the Markdown says so).
 
 Cases
 -----
@@ -743,8 +744,12 @@ def conventions_in(result):
     return found
 
 
-def format_markdown(result, title="Parameter study"):
-    """The study as Markdown: settings, conventions, baseline, the table, the failures."""
+def format_markdown(result, title="Parameter study", plot_note=None):
+    """The study as Markdown: settings, conventions, baseline, the table, the failures.
+
+    ``plot_note``: a line about the tornado plot (``write_outputs`` passes
+    ``tornado_note``), listed with the settings.
+    """
     s, ref = result.settings, result.reference
     base = result.baseline
     lines = [f"# {title}", "",
@@ -769,7 +774,10 @@ def format_markdown(result, title="Parameter study"):
               "x_air -> x_stroke. Changes are relative to the baseline.",
               f"- run: {s['scheduler']}, {s['cases']} cases in {s['wall_time']:.1f} s "
               f"({s['cases'] / max(s['wall_time'], 1e-9):.2f} cases/s); model loaded from "
-              f"the FMU's resources in every worker", ""]
+              f"the FMU's resources in every worker"]
+    if plot_note:
+        lines.append(f"- {plot_note}")
+    lines.append("")
     if base is not None and base.status == "ok":
         lines += ["Baseline: " + ", ".join(
             f"{label} {_fmt(base.figures.get(key), scale, digits)} {unit}"
@@ -822,20 +830,44 @@ def write_csv(result, path):
     return path
 
 
+def _tornado_groups(result):
+    """{row of the tornado plot: its one-at-a-time cases}, in the order of the study."""
+    groups = {}
+    for r in result.results:
+        if len(r.case.levels) == 1:
+            groups.setdefault(r.case.levels[0].group, []).append(r)
+    return groups
+
+
+#: Why a study without one-at-a-time cases (a grid of two or more quantities) has no plot.
+NO_TORNADO = ("no tornado plot: tornado plots are for one-at-a-time variations (--vary, "
+              "one_at_a_time), and this study has none (each case of a grid varies several "
+              "quantities at once)")
+
+
+def tornado_note(result, plot=True, name="study", figure="duration"):
+    """The line ``write_outputs`` puts in the Markdown about ``<name>-tornado.png``."""
+    if not plot:
+        return "no tornado plot: not requested (--no-plot)"
+    if not _tornado_groups(result):
+        return NO_TORNADO
+    label = next(f[1] for f in FIGURES if f[0] == figure)
+    return (f"tornado plot: `{name}-tornado.png`, change of the {label} from the baseline in "
+            f"the one-at-a-time cases")
+
+
 def plot_tornado(result, path, figure="duration"):
     """Tornado plot of the one-at-a-time cases: change of ``figure`` against the baseline.
 
     One row per varied quantity (with its convention), the largest effect on top, one bar
-    per level. Returns the path, or None if the study has no one-at-a-time case.
+    per level. Returns the path, or None (and writes nothing) if the study has no
+    one-at-a-time case: a grid's cases vary several quantities at once.
     """
     from matplotlib.figure import Figure
 
     meta = {key: (label, unit, scale, digits) for key, label, unit, scale, digits in FIGURES}
     label, unit, scale, digits = meta[figure]
-    groups = {}
-    for r in result.results:
-        if len(r.case.levels) == 1:
-            groups.setdefault(r.case.levels[0].group, []).append(r)
+    groups = _tornado_groups(result)
     if not groups:
         return None
 
@@ -880,17 +912,24 @@ def plot_tornado(result, path, figure="duration"):
 
 
 def write_outputs(result, out_dir, name="study", plot=True, figure="duration", title=None):
-    """Write <name>.csv, <name>.md and <name>-tornado.png into ``out_dir``; their paths."""
+    """Write <name>.csv, <name>.md and <name>-tornado.png into ``out_dir``; their paths.
+
+    Without a plot (``plot=False``, or no one-at-a-time case: ``tornado_note`` says which,
+    in the Markdown too) a ``<name>-tornado.png`` left by an earlier run is removed, so the
+    folder never pairs this study's table with another study's plot.
+    """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {"csv": write_csv(result, out_dir / f"{name}.csv")}
-    md = out_dir / f"{name}.md"
-    md.write_text(format_markdown(result, title or f"Parameter study: {name}"), encoding="utf-8")
-    paths["markdown"] = md
-    if plot:
-        png = plot_tornado(result, out_dir / f"{name}-tornado.png", figure)
-        if png is not None:
-            paths["plot"] = png
+    md = paths["markdown"] = out_dir / f"{name}.md"
+    png = out_dir / f"{name}-tornado.png"
+    if plot and plot_tornado(result, png, figure) is not None:
+        paths["plot"] = png
+    else:
+        png.unlink(missing_ok=True)
+    note = tornado_note(result, plot, name, figure)
+    md.write_text(format_markdown(result, title or f"Parameter study: {name}", note),
+                  encoding="utf-8")
     return paths
 
 
@@ -956,7 +995,8 @@ def main(argv=None):
     parser.add_argument("--name", default="study", help="file name stem (default %(default)s)")
     parser.add_argument("--figure", default="duration", choices=[f[0] for f in FIGURES],
                         help="figure of the tornado plot (default %(default)s)")
-    parser.add_argument("--no-plot", action="store_true", help="no tornado plot")
+    parser.add_argument("--no-plot", action="store_true",
+                        help="no tornado plot (an earlier NAME-tornado.png is removed)")
     parser.add_argument("--quiet", action="store_true", help="no progress line")
     args = parser.parse_args(argv)
     if not args.vary and not args.grid:
@@ -974,10 +1014,17 @@ def main(argv=None):
                            n_workers=args.workers, progress=not args.quiet)
     except (ValueError, ProvenanceError) as exc:
         parser.error(str(exc))
+    stale = Path(args.out) / f"{args.name}-tornado.png"
+    stale = stale if stale.is_file() else None
     paths = write_outputs(result, args.out, name=args.name, plot=not args.no_plot,
                           figure=args.figure)
-    sys.stdout.write(format_markdown(result, f"Parameter study: {args.name}"))
-    print("\nwritten: " + ", ".join(str(p) for p in paths.values()))
+    sys.stdout.write(paths["markdown"].read_text(encoding="utf-8"))
+    written = "\nwritten: " + ", ".join(str(p) for p in paths.values())
+    if "plot" not in paths:
+        written += "; " + tornado_note(result, not args.no_plot, args.name, args.figure)
+        if stale is not None:
+            written += f"; removed {stale}, left by an earlier run"
+    print(written)
     return 1 if result.failures else 0
 
 
