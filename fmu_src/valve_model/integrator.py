@@ -6,15 +6,11 @@ The equation of motion m x'' = ... is split into x' = v (Eq. 13) and v' = a(t, x
     c = (0, 1/2, 1/2, 1),  a21 = a32 = 1/2,  a43 = 1,  b = (1/6, 1/3, 1/3, 1/6)
 
 which is the paper's Eqs. (15)-(30) written with the weights of Eqs. (15)/(16) read as
-(K1 + 2 K2 + 2 K3 + K4) / 6, the standard RK4 weights.
+(K1 + 2 K2 + 2 K3 + K4) / 6, the standard RK4 weights (the printed (K1 + K2 + K3 + K4) / 6
+is a misprint: it would not even reproduce uniform motion).
 
 Standard library only: this module is bundled into the FMU.
 """
-
-#: Butcher tableau of the classic RK4 method, as data (nodes, matrix, weights).
-RK4_NODES = (0.0, 0.5, 0.5, 1.0)
-RK4_MATRIX = ((), (0.5,), (0.0, 0.5), (0.0, 0.0, 1.0))
-RK4_WEIGHTS = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)
 
 
 def rk4_step(accel, t0, x0, v0, h):

@@ -150,22 +150,22 @@ class ValveModel:
         for when in (self.t, t_end):
             INPUT_SPECS["p_command"].check(pc(when))
             INPUT_SPECS["p_upstream"].check(pu(when))
-        p = self.params
-        a_c, a_u = p.A_piston, p.A_poppet
-        offset = -a_c * p.p_ambient + a_u * p.p_ambient - p.m * p.g - p.k * p.x_c
         if pc_held and pu_held:
-            held = a_c * pc(0.0) - a_u * pu(0.0) + offset
+            held = self.driving_force(pc(0.0), pu(0.0))
             drive = lambda t: held  # noqa: E731
         else:
-            drive = lambda t: a_c * pc(t) - a_u * pu(t) + offset  # noqa: E731
-        snapshot = self.get_state()
+            force = self.driving_force
+            drive = lambda t: force(pc(t), pu(t))  # noqa: E731
+        # Events are only ever appended, so their count is enough to roll them back.
+        snapshot = (self.t, self.x, self.v, self.direction, self.x_max, len(self.events))
         try:
             self._integrate(t_end, drive, pc_held and pu_held)
             if not (math.isfinite(self.x) and math.isfinite(self.v)):
                 raise ArithmeticError(f"the integration diverged (x = {self.x!r} m, "
-                                      f"v = {self.v!r} m/s); reduce h = {p.h!r} s")
+                                      f"v = {self.v!r} m/s); reduce h = {self.params.h!r} s")
         except BaseException:
-            self.set_state(snapshot)
+            self.t, self.x, self.v, self.direction, self.x_max, n_events = snapshot
+            del self.events[n_events:]
             raise
         self.t = t_end  # no drift: the end time is the requested one
 
