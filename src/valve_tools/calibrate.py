@@ -16,7 +16,7 @@ x_c is not free: it follows from holding the crack condition F(t) = 0 of Eq. (12
 A_stem. The piston diameter is chosen, not fitted (``D_PISTON``): the figures only see
 A_piston (p_supply - p_crack) and A_piston - A_stem.
 
-Run ``valve-calibrate`` (about a few minutes on one core; deterministic: fixed start
+Run ``valve-calibrate`` (about 8 minutes on one core; deterministic: fixed start
 points, no randomness).
 """
 
@@ -34,7 +34,7 @@ from scipy.optimize import least_squares
 
 from valve_model import (FULL_STROKE, LEFT_SEAT, OIL_REACHED, FirstOrderRise,
                          STANDARD_UPSTREAM_PRESSURE, ValveModel, ValveParameters)
-from valve_model.parameters import (CALIBRATION_FILE, SEAT_DIAMETER, load_calibration,
+from valve_model.parameters import (CALIBRATION_FILE, load_calibration,
                                     spring_precompression_for_crack)
 
 from .fmu_run import REFERENCE_CSV
@@ -100,12 +100,12 @@ def parameters_from(theta, base=None, h=None):
     base = ValveParameters.reference() if base is None else base
     a_piston = math.pi / 4.0 * D_PISTON ** 2
     a_stem = math.pi / 4.0 * values["D_stem"] ** 2
-    a_poppet = math.pi / 4.0 * SEAT_DIAMETER ** 2
-    x_c = spring_precompression_for_crack(values["m"], base.k, base.f, a_piston, a_poppet, base.g)
+    x_c = spring_precompression_for_crack(values["m"], base.k, base.f, a_piston, base.A_poppet,
+                                          base.g)
     if not 0.0 <= x_c <= X_C_MAX:
         raise ValueError(f"x_c = {x_c!r} m outside [0, {X_C_MAX}] m")
     return base.with_changes(m=values["m"], A_piston=a_piston, A_stem=a_stem,
-                             A_piston1=a_piston - a_stem, A_poppet=a_poppet, x_c=x_c,
+                             A_piston1=a_piston - a_stem, x_c=x_c,
                              h=base.h if h is None else h)
 
 
@@ -192,7 +192,7 @@ def identify(h, verbose=True):
     return best, calls[0]
 
 
-def write_results(theta, h, result, evaluations, elapsed):
+def write_results(theta, h, result, evaluations):
     params = parameters_from(theta, h=h)
     command = command_from(theta)
     figures, _ = case_figures(params, command)
@@ -211,7 +211,7 @@ def write_results(theta, h, result, evaluations, elapsed):
         "figures": figures,
         "solver": {"method": "scipy.optimize.least_squares (trf)", "status": int(result.status),
                    "message": result.message, "evaluations": evaluations,
-                   "cost": float(result.cost), "seconds": round(elapsed, 1)},
+                   "cost": float(result.cost)},
     }
     Path(CALIBRATION_FILE).write_text(json.dumps(calibration, indent=2) + "\n", encoding="utf-8")
     write_command_csv(command, EXAMPLE_CSV)
@@ -253,7 +253,7 @@ def write_results_markdown(cal, path):
                      f"{100 * diff / ref.simulation:+.2f} % |")
     solver = cal["solver"]
     lines += ["", f"Solver: {solver['method']}, {solver['evaluations']} model evaluations, "
-              f"final cost {solver['cost']:.6g}, {solver['seconds']} s; {solver['message']}", ""]
+              f"final cost {solver['cost']:.6g}; {solver['message']}", ""]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines), encoding="utf-8")
 
@@ -280,8 +280,8 @@ def main(argv=None):
         return
     started = time.perf_counter()
     result, evaluations = identify(args.h, verbose=not args.quiet)
-    elapsed = time.perf_counter() - started
-    cal = write_results(result.x, args.h, result, evaluations, elapsed)
+    print(f"identified in {time.perf_counter() - started:.0f} s", file=sys.stderr)
+    cal = write_results(result.x, args.h, result, evaluations)
     print(json.dumps({k: cal[k] for k in ("unknowns", "identified", "command_pressure",
                                           "figures", "solver")}, indent=2))
 
