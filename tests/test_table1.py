@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 from valve_tools.reference import ALL_FIGURES
-from valve_tools.validate import run_reference_cases
+from valve_tools.validate import (CRACK_ABS_TOLERANCE, DURATION_REL_TOLERANCE,
+                                  acceptance_failures, run_reference_cases)
 
 
 @pytest.fixture(scope="module")
@@ -23,13 +24,23 @@ def reference_runs(valve_fmu):
 def test_opening_duration_within_half_a_percent(reference_runs, case):
     figures, _ = reference_runs
     paper = ALL_FIGURES[f"duration_{case}"].simulation
-    assert figures[f"duration_{case}"] == pytest.approx(paper, rel=5e-3)
+    assert DURATION_REL_TOLERANCE == 5e-3  # the criterion, not a fitted number
+    assert figures[f"duration_{case}"] == pytest.approx(paper, rel=DURATION_REL_TOLERANCE)
 
 
 @pytest.mark.parametrize("case", ["4mm", "2mm"])
 def test_crack_pressure_within_a_hundredth_of_a_bar(reference_runs, case):
     figures, _ = reference_runs
-    assert figures[f"crack_pressure_{case}"] == pytest.approx(18.32e5, abs=0.01e5)
+    assert CRACK_ABS_TOLERANCE == 0.01e5
+    assert figures[f"crack_pressure_{case}"] == pytest.approx(18.32e5, abs=CRACK_ABS_TOLERANCE)
+
+
+def test_the_acceptance_check_fails_outside_the_criteria(reference_runs):
+    figures, _ = reference_runs
+    assert acceptance_failures(figures) == []
+    off = dict(figures, duration_2mm=0.5776 * 1.006, crack_pressure_4mm=18.32e5 + 0.011e5)
+    assert [f.split(" =")[0] for f in acceptance_failures(off)] == ["crack_pressure_4mm",
+                                                                    "duration_2mm"]
 
 
 def test_the_runs_used_the_model_bundled_in_the_fmu(reference_runs):

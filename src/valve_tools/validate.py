@@ -20,9 +20,14 @@ DEFAULT_CSV = REFERENCE_CSV
 ORIFICES = {"4mm": 4e-3, "2mm": 2e-3}
 #: Communication step of the reference runs: the poppet leaves the seat at a communication
 #: point, so the crack instant and pressure are resolved to one step (dp/dt * 1e-5 s is
-#: about 0.002 bar here).
+#: about 0.001 bar here).
 REFERENCE_INTERVAL = 1e-5
 REFERENCE_STOP_TIME = 1.0
+#: Acceptance criteria for Table 1 through the FMU (CI and the tests hold it to these):
+#: opening durations within 0.5 % of the paper's simulated values, crack pressure within
+#: 0.01 bar of 18.32 bar gauge.
+DURATION_REL_TOLERANCE = 5e-3
+CRACK_ABS_TOLERANCE = 0.01e5  # Pa
 
 
 def run_reference_cases(fmu_path, command_csv=DEFAULT_CSV, output_interval=REFERENCE_INTERVAL,
@@ -40,6 +45,23 @@ def run_reference_cases(fmu_path, command_csv=DEFAULT_CSV, output_interval=REFER
         figures[f"rate_end_phase1_{case}"] = fig.rate_end_phase1
         figures[f"rate_phase2_{case}"] = fig.rate_phase2
     return figures, runs
+
+
+def acceptance_failures(figures):
+    """Table 1 figures outside the acceptance criteria, as sentences (empty: all met)."""
+    failures = []
+    for case in ORIFICES:
+        key = f"duration_{case}"
+        ours, paper = figures.get(key), ALL_FIGURES[key].simulation
+        if ours is None or not abs(ours - paper) <= DURATION_REL_TOLERANCE * paper:
+            failures.append(f"{key} = {ours!r} s is not within {DURATION_REL_TOLERANCE:.1%} of "
+                            f"the paper's {paper} s")
+        key = f"crack_pressure_{case}"
+        ours, paper = figures.get(key), ALL_FIGURES[key].simulation
+        if ours is None or not abs(ours - paper) <= CRACK_ABS_TOLERANCE:
+            failures.append(f"{key} = {ours!r} Pa is not within {CRACK_ABS_TOLERANCE:g} Pa of "
+                            f"the paper's {paper:g} Pa")
+    return failures
 
 
 def _fmt(value, scale, digits):
@@ -96,6 +118,13 @@ def main(argv=None):
     print()
     print(format_table("Table 2: opening rates (phase 2: mean rate x_air -> x_stroke)",
                        comparison_rows(figures, TABLE_2_KEYS)))
+    failures = acceptance_failures(figures)
+    print()
+    if failures:
+        print("Table 1 NOT reproduced:\n  " + "\n  ".join(failures))
+        return 1
+    print(f"Table 1 reproduced: durations within {DURATION_REL_TOLERANCE:.1%} of the paper's "
+          f"simulation, crack pressure within {CRACK_ABS_TOLERANCE * 1e-5:g} bar.")
     return 0
 
 
