@@ -26,9 +26,9 @@ becomes ``fmi2Fatal`` with ``repr(exc)`` (from a setter even that is lost: "unkn
 error"); the binary then releases its reference to the Python instance, and a second
 exception in ``do_step`` followed by one more call crashed the host with a segmentation
 fault. An exception while the slave script runs or the class is constructed (in
-``fmi2Instantiate``) crashed the host at once. ``do_step`` returning False gives ``fmi2Discard`` and sets the ``fmi2Terminated``
-status (fmpy's ``simulate_fmu`` then stops quietly and returns the samples so far), and
-the instance stays usable. Messages queued with ``self.log`` reach the importer after the
+``fmi2Instantiate``) crashed the host at once. ``do_step`` returning False gives
+``fmi2Discard`` and sets the ``fmi2Terminated`` status (fmpy's ``simulate_fmu`` then stops
+quietly and returns the samples so far), and the instance stays usable. Messages queued with ``self.log`` reach the importer after the
 call returns, and only when the instance was created with logging on.
 
 So no exception ever leaves this class. Every problem is logged with status
@@ -36,8 +36,9 @@ So no exception ever leaves this class. Every problem is logged with status
 reported to the master as ``fmi2Discard`` from ``doStep``:
 
 - an invalid input (NaN, out of range): that ``doStep`` returns ``fmi2Discard`` and the
-  model state is unchanged (``ValveModel.advance`` restores it), so the master can set a
-  valid input and repeat the step;
+  model state is unchanged (``ValveModel.advance`` restores it). pythonfmu also sets the
+  ``fmi2Terminated`` status, so a master that honours it (fmpy does) ends the run there;
+  a master that drives the instance itself can set a valid input and repeat the step;
 - an invalid parameter (NaN, out of range, or a cross-check of ``ValveParameters`` such as
   A_stem < A_piston): logged when set (range of the single quantity) and when
   initialization ends (the full check); then every ``doStep`` returns ``fmi2Discard``

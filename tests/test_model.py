@@ -1,6 +1,7 @@
 """Tests of the physics package ``valve_model`` against closed forms and the paper.
 
-Paper: /work/shared/paper/valve-paper.md, Eqs. 1-30. Every check here has an independent
+Paper: "Control of opening duration in a pneumatically operated valve with two-fluid
+combination and quadratic damping", Eqs. 1-30. Every check here has an independent
 reference: a closed-form solution, a by-hand evaluation of the paper's equations, or an
 invariant of the event handling (exact event location, no drift in time, state kept on
 error). The whole file runs in a few seconds.
@@ -237,7 +238,7 @@ def _ln_cosh(z):
 
 @pytest.mark.parametrize("d_orifice, h, t_check", [
     (20e-3, 5e-6, None),      # mild damping: check the whole stroke and its end time
-    (4e-3, 1e-6, 0.02),       # the reference orifice (c_oil ~ 2.8e6 N s2/m2): stiff start
+    (4e-3, 1e-6, 0.02),       # the reference orifice (c_oil ~ 7.8e5 N s2/m2): stiff start
 ])
 def test_oil_phase_matches_quadratic_damping_closed_form(d_orifice, h, t_check):
     """m x'' + c x'^2 = F: v = sqrt(F/c) tanh(t sqrt(F c)/m), x = m/c ln cosh(...)."""
@@ -458,7 +459,7 @@ def _pressure_to_leave_full_stroke(p, p_upstream=P_UP):
 
 def _fully_open():
     model = ValveModel()
-    model.advance(0.6, P_OPEN, P_UP)                 # opening takes ~0.33 s at 29 bar gauge
+    model.advance(0.6, P_OPEN, P_UP)                 # fully open well before 0.6 s
     assert model.phase == FULLY_OPEN
     return model
 
@@ -571,7 +572,7 @@ def test_end_time_before_now_raises_and_keeps_state(t_end):
     ({"h": 0.0}, "h"),
     ({"x_stroke": 0.0}, "x_stroke"),
     ({"d_orifice": 0.0}, "d_orifice"),
-    ({"A_stem": 0.007853981633974483}, "A_stem"),      # == A_piston
+    ({"A_stem": reference().A_piston}, "A_stem"),      # == A_piston
     ({"A_stem": 0.01}, "A_stem"),                      # > A_piston
     ({"A_piston1": 0.009}, "A_piston1"),               # > A_piston
     ({"no_such_thing": 1.0}, "no_such_thing"),

@@ -85,7 +85,7 @@ _SPECS = (
     Spec("g", "m/s2", 0.0, 100.0, "Gravitational acceleration (valve stem vertical)",
          "standard gravity"),
     Spec("h", "s", 1e-9, 1e-2, "Internal RK4 step (a step is shortened to end on an event)",
-         "chosen: agrees with the paper's 5e-6 s to 0.05 % on Table 1"),
+         "chosen: within 0.05 % of the paper's 5e-6 s on Table 1 (measured: 2e-11)"),
 )
 SPECS = {spec.name: spec for spec in _SPECS}
 
