@@ -115,7 +115,12 @@ def command_from(theta, p_initial=1.0e5):
 
 
 def opening_figures(params, command, p_upstream=STANDARD_UPSTREAM_PRESSURE):
-    """Exact figures of one opening from the model's events (definitions: metrics.py)."""
+    """Exact figures of one opening from the model's events.
+
+    The definitions are those of ``metrics.measure_opening``, read from the exact event
+    instants instead of a sampled trajectory (smooth in the unknowns, which the optimizer
+    needs); tests/test_table1.py checks that the two agree to one communication step.
+    """
     model = ValveModel(params)
     t_limit = command.time_at(0.999 * command.p_supply) + MAX_OPENING_TIME
     while model.x_max < params.x_stroke and model.t < t_limit:
@@ -125,8 +130,10 @@ def opening_figures(params, command, p_upstream=STANDARD_UPSTREAM_PRESSURE):
     out = {"t_open": t_open, "t_switch": t_switch, "t_full": t_full,
            "crack_pressure": None if t_open is None else command(t_open) - params.p_ambient,
            "duration": None if t_full is None or t_open is None else t_full - t_open,
-           "rate_end_phase1": model.event_velocity(OIL_REACHED if t_switch is not None
-                                                   else FULL_STROKE),
+           # as metrics.measure_opening: arrival at x_air, or at x_stroke with no oil;
+           # no air phase (x_air = 0), no figure
+           "rate_end_phase1": (None if params.x_air <= 0.0 else model.event_velocity(
+               OIL_REACHED if t_switch is not None else FULL_STROKE)),
            "rate_phase2": None}
     if t_switch is not None and t_full is not None:
         out["rate_phase2"] = (params.x_stroke - params.x_air) / (t_full - t_switch)
