@@ -273,8 +273,10 @@ def step_study_figure(study, path):
     """Fig. 7: opening duration (4 mm) against the internal RK4 step h (log axis).
 
     ``study``: the dict of ``report.step_study``: ``h``, ``duration``, ``t_switch`` (h
-    decreasing), ``rows`` (with ``rounding``, ``used_for_order``), ``h_cap``, ``h_default``,
-    ``duration_default``, ``comm_step``, ``order`` and ``order_switch``.
+    decreasing), ``rows`` (with ``rounding``, ``used_for_order``), ``h_cap_estimate``
+    (``report.cap_onset_estimate``: where the oil-phase step cap is estimated to start
+    acting), ``h_default``, ``duration_default``, ``comm_step``, ``order`` and
+    ``order_switch``.
     """
     h = np.asarray(study["h"], dtype=float)
     dur = np.asarray(study["duration"], dtype=float)
@@ -288,10 +290,10 @@ def step_study_figure(study, path):
     if study.get("duration_default") is not None:
         ax.semilogx([study["h_default"]], [study["duration_default"]], "D", color="#c05a00",
                     ms=6, label=f"default h = {study['h_default']:g} s (paper: 5e-6 s)")
-    if study.get("h_cap"):
-        ax.axvline(study["h_cap"], color="#b00020", ls="--", lw=1.0,
-                   label=f"h_cap = m / (2 c_oil v_max) = {study['h_cap']:.2g} s "
-                         f"(oil-phase step capped above)")
+    if study.get("h_cap_estimate"):
+        ax.axvline(study["h_cap_estimate"], color="#b00020", ls="--", lw=1.0,
+                   label=f"h_cap ~ {study['h_cap_estimate']:.2g} s: oil-phase step capped "
+                         f"above (estimate)")
     ax.set_xlabel("internal RK4 step h (s)")
     ax.set_ylabel("opening duration (s)")
     ax.yaxis.set_major_formatter(_plain_formatter(dur))
@@ -322,8 +324,9 @@ def step_study_figure(study, path):
         d0 = float(diff[list(h).index(h0)])
         hh = np.array([h0 * 3.0, h0 / 6.0])
         ax.loglog(hh, d0 * (hh / h0) ** 4, color="k", ls=":", lw=1.4, label="slope 4 (RK4)")
-    if study.get("h_cap"):
-        ax.axvline(study["h_cap"], color="#b00020", ls="--", lw=1.0, label="h_cap")
+    if study.get("h_cap_estimate"):
+        ax.axvline(study["h_cap_estimate"], color="#b00020", ls="--", lw=1.0,
+                   label="h_cap (estimate)")
     ax.invert_xaxis()
     positive = np.concatenate([diff[diff > 0], diff_sw[diff_sw > 0]])
     if positive.size:

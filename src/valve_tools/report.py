@@ -27,7 +27,7 @@ import subprocess
 import sys
 import time
 import zipfile
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -122,27 +122,36 @@ def oil_phase_speed(traj):
     return float(np.max(v)) if v.size else None
 
 
-def c_oil(params):
-    """Eq. (8) for a parameter dict (N s2/m2)."""
-    from valve_model import oil_damping_coefficient
-    area = math.pi / 4.0 * params["d_orifice"] ** 2
-    return oil_damping_coefficient(params["rho_oil"], params["A_piston1"], params["A_piston"],
-                                   params["A_stem"], params["C_d"], area)
+def model_parameters(params):
+    """``valve_model.ValveParameters`` of a run's parameter values (``extra["parameters"]``,
+    which also holds the inputs' start values: those are left out).
+
+    The model's own derived quantities come from it (``c_oil``: Eq. 8 with the orifice
+    area), rather than being derived a second time here. Every FMU run of the report is made
+    in a fresh process, so importing ``valve_model`` here does not change which copy the FMU
+    runs.
+    """
+    from valve_model import ValveParameters
+    return ValveParameters(**{f.name: params[f.name] for f in fields(ValveParameters)})
 
 
-def step_cap(traj):
-    """h above which the model caps the oil-phase step: m / (2 c_oil v_max) (s), or None.
+def cap_onset_estimate(traj):
+    """An *estimate*, for display, of the internal step h (s) above which the model's
+    oil-phase step cap acts in this run; None without an oil phase.
 
-    The model shortens an oil-phase step so that 2 c_oil s h / m <= 1, s the larger of
-    |v| and the speed the net force drives towards (``valve_model.motion``); with the
-    largest sampled oil-phase speed as s this is (about) the largest h at which the cap
-    never acts.
+    The cap is the model's rule (``valve_model.motion``): an oil-phase step h is shortened
+    where 2 c s h / m > 1, s = max(|v|, sqrt(|F| / c)), F the net force. The estimate is the
+    h at which that ratio reaches 1 for s = the largest *sampled* oil-phase speed, with m and
+    c = c_oil from ``ValveParameters``. It ignores the force term, which can exceed |v|
+    briefly after the velocity reset (the cap can act there a little below the estimate).
+    The report uses it to mark the step-study runs that are capped, to keep them out of the
+    observed order, and in Fig. 7.
     """
     v_max = oil_phase_speed(traj)
-    params = traj.extra["parameters"]
     if not v_max:
         return None
-    return params["m"] / (2.0 * c_oil(params) * v_max)
+    params = model_parameters(traj.extra["parameters"])
+    return params.m / (2.0 * params.c_oil * v_max)
 
 
 def stroke_extrapolation_error(traj):
@@ -282,7 +291,7 @@ def step_study(fmu, command_csv, settings, ref_traj, log=_log):
     hs = [r["h"] for r in rows]
     dur = [r["duration"] for r in rows]
     tsw = [r["t_switch"] for r in rows]
-    h_cap = step_cap(ref_traj)
+    h_cap = cap_onset_estimate(ref_traj)
     orders, used, order = observed_orders(hs, dur, [r["rounding"] for r in rows], h_cap)
     orders_sw, used_sw, order_sw = observed_orders(hs, tsw,
                                                    [r["switch_rounding"] for r in rows])
@@ -300,9 +309,9 @@ def step_study(fmu, command_csv, settings, ref_traj, log=_log):
     used_orders = [orders[i] for i in used]
     return {
         "comm_step": comm, "stop_time": stop, "case": "4mm", "h": hs, "duration": dur,
-        "t_switch": tsw, "rows": rows, "h_cap": h_cap,
+        "t_switch": tsw, "rows": rows, "h_cap_estimate": h_cap,
         "v_max_oil": oil_phase_speed(ref_traj),
-        "c_oil": c_oil(ref_traj.extra["parameters"]),
+        "c_oil": model_parameters(ref_traj.extra["parameters"]).c_oil,
         "mass": ref_traj.extra["parameters"]["m"],
         "order": order, "order_range": ([min(used_orders), max(used_orders)]
                                         if used_orders else None),
@@ -748,7 +757,8 @@ def _summary(doc, ctx):
                  f"opening duration {_num(study['order'], '.2f', 'not determined')}"
                  + (f" for h from {_sci(max(used))} to {_sci(min(used))} s" if used else "")
                  + f" (RK4: 4; switch instant {_num(study['order_switch'], '.2f', '-')}); the "
-                 f"oil-phase step cap acts above about h = {_sci(study['h_cap'])} s.")
+                 f"oil-phase step cap acts above h = {_sci(study['h_cap_estimate'])} s "
+                 f"(estimated).")
     doc.bullets(items)
 
 
@@ -869,19 +879,20 @@ def _step_section(doc, ctx):
              + (": negligible against every difference to the paper in the tables, as the "
                 "paper found for its step (no improvement below 5e-6 s)."
                 if rel is not None and rel < 1e-6 else "."))
-    cap = study["h_cap"]
+    cap = study["h_cap_estimate"]
     doc.para("What limits the observed order:")
     doc.bullets([
-        f"**The oil-phase step cap (from above).** The model shortens an oil-phase step so "
-        f"that |h da/dv| = 2 c_oil s h / m <= 1, inside RK4's stability region, where s is the "
-        f"larger of |v| and the speed the present net force drives the poppet towards (so "
-        f"that the first step after the velocity reset, from v = 0, is capped too; "
-        f"`fmu_src/valve_model/motion.py`). With c_oil = {study['c_oil']:.4g} N s2/m2, "
-        f"m = {study['mass']:.4g} kg and the largest sampled phase-2 speed "
-        f"{_num(study['v_max_oil'], '.4f')} m/s the cap acts somewhere in phase 2 for "
-        f"h > h_cap = m / (2 c_oil v_max) = {_sci(cap)} s (briefly after the reset the "
-        f"force-derived speed may exceed |v|, so the cap can act there a little below "
-        f"h_cap). Above h_cap the part of phase 2 where it acts is integrated with the "
+        f"**The oil-phase step cap (from above).** The model's rule "
+        f"(`fmu_src/valve_model/motion.py`): an oil-phase step h is shortened where "
+        f"2 c s h / m > 1, s = max(|v|, sqrt(|F| / c)) with F the net force, so that "
+        f"|h da/dv| stays inside RK4's stability region (the force term caps the first step "
+        f"after the velocity reset, from v = 0, too). An estimate of where it starts to act: "
+        f"that ratio reaches 1 for c = c_oil = {study['c_oil']:.4g} N s2/m2 (the model's "
+        f"`ValveParameters.c_oil`), m = {study['mass']:.4g} kg and s = the largest sampled "
+        f"phase-2 speed {_num(study['v_max_oil'], '.4f')} m/s at h_cap ~ {_sci(cap)} s; "
+        f"the table marks the runs above it \"oil-phase step capped\" (the force term can "
+        f"exceed |v| briefly after the reset, so the cap can act there a little below the "
+        f"estimate). Above h_cap the part of phase 2 where it acts is integrated with the "
         f"capped step whatever h is and the rest with h; that boundary moves with h, so "
         f"D(h) is not a smooth function of h there (for the largest h nearly all of phase 2 "
         f"is capped and D(h) hardly changes), and those orders are not used. The same time "
@@ -942,8 +953,9 @@ def _assumptions(doc, ctx, params4, params2):
         v4, v2 = params4.get(name), params2.get(name)
         value = _num(v4, ".6g") + ("" if v2 == v4 else f" (2 mm: {_num(v2, '.6g')})")
         rows.append((f"`{name}`", value, spec.unit, spec.description, spec.source))
-    rows.append(("`c_oil`", f"{c_oil(params4):.6g} (2 mm: {c_oil(params2):.6g})", "N s2/m2",
-                 "Quadratic damping coefficient, Eq. (8)", "derived"))
+    c4, c2 = model_parameters(params4).c_oil, model_parameters(params2).c_oil
+    rows.append(("`c_oil`", f"{c4:.6g} (2 mm: {c2:.6g})", "N s2/m2",
+                 "Quadratic damping coefficient, Eq. (8)", "derived (`ValveParameters.c_oil`)"))
     doc.table(("parameter", "value (4 mm case)", "unit", "meaning", "source"), rows,
               "Parameters the FMU ran with (its defaults; the cases change d_orifice and "
               "x_air only)")
@@ -1016,7 +1028,8 @@ def _differences(doc, ctx, params4, params2):
     v2 = _phase2_speed_range(runs["4mm"], per_case["4mm"])
     v2b = _phase2_speed_range(runs["2mm"], per_case["2mm"])
     h_def = params4["h"]
-    cap2 = step_cap(runs["2mm"])
+    cap4, cap2 = study["h_cap_estimate"], cap_onset_estimate(runs["2mm"])
+    model2 = model_parameters(params2)
     check2 = study.get("check_2mm") or {}
     items = [
         "**Table 2's 1.31 m/s and Table 4's 0.024 s cannot both be met.** Under Eq. (11) with "
@@ -1068,16 +1081,17 @@ def _differences(doc, ctx, params4, params2):
         "**Inputs held over communication steps** (FMI co-simulation) instead of the paper's "
         "continuous F(t): an effect of the order of one communication step, quantified in the "
         "step-size section; the tables use the finest step.",
-        f"**Oil-phase step cap.** Not in the paper: the model shortens an oil-phase step "
-        f"where 2 c_oil s h / m would exceed 1 (s: the larger of |v| and the speed the net "
-        f"force drives towards), to keep RK4 stable. At the default "
+        f"**Oil-phase step cap.** Not in the paper: the model shortens an oil-phase step h "
+        f"where 2 c s h / m > 1, s = max(|v|, sqrt(|F| / c)) "
+        f"(`fmu_src/valve_model/motion.py`), to keep RK4 stable. By the estimate described "
+        f"in the step-size section, at the default "
         f"h = {h_def:g} s it is "
-        + ("inactive" if study["h_cap"] is None or h_def <= study["h_cap"] else "active")
-        + f" for 4 mm (h_cap = {_sci(study['h_cap'])} s) and "
-        + ("inactive" if cap2 is None or h_def <= cap2 else
-           f"active for 2 mm (h_cap = {_sci(cap2)} s): where s exceeds "
-           f"m / (2 c_oil h) = {params2['m'] / (2 * c_oil(params2) * h_def):.4f} m/s the 2 mm "
-           f"oil phase runs with the capped step m / (2 c_oil s) instead of h")
+        + ("inactive" if cap4 is None or h_def <= cap4 else "active")
+        + f" for 4 mm (h_cap ~ {_sci(cap4)} s) and "
+        + (f"inactive for 2 mm (h_cap ~ {_sci(cap2)} s)" if cap2 is None or h_def <= cap2 else
+           f"active for 2 mm (h_cap ~ {_sci(cap2)} s): where s exceeds about "
+           f"{model2.m / (2.0 * model2.c_oil * h_def):.4f} m/s (that ratio at 1 for "
+           f"c = c_oil) the 2 mm oil phase runs with the shortened step instead of h")
         + (f". The 2 mm duration at the default h and at h / 4 differ by "
            f"{_sci(check2.get('difference'))} s (communication step "
            f"{study['comm_step']:g} s), so the cap does not limit the tables' accuracy."
