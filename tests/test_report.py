@@ -146,6 +146,23 @@ def test_c_oil_and_the_cap_estimate_come_from_the_model(quick_report):
     assert f"| `c_oil` | {params.c_oil:.6g} (2 mm: " in markdown
 
 
+def test_command_csv_deviation_is_given_at_and_between_its_samples(quick_report):
+    data = json.loads((quick_report / "report.json").read_text(encoding="utf-8"))
+    curve = report.command_curve(data["calibration"])
+    times, pressures = report.read_csv(data["command_csv"])
+    mid_t = 0.5 * (times[1:] + times[:-1])
+    chord = 0.5 * (pressures[1:] + pressures[:-1])
+    between = max(abs(p - curve(float(t))) for t, p in zip(mid_t, chord))
+    at = max(abs(p - curve(float(t))) for t, p in zip(times, pressures))
+    deviation = data["command_csv_deviation"]
+    assert deviation == {"at_samples": pytest.approx(at, rel=1e-12, abs=1e-9),
+                         "at_midpoints": pytest.approx(between, rel=1e-12)}
+    assert between > at  # interpolating a curved history: the chord is off between samples
+    markdown = (quick_report / "report.md").read_text(encoding="utf-8")
+    assert (f"{at * 1e-5:.2g} bar at the CSV's own samples, {between * 1e-5:.2g} bar "
+            f"between them (the linear interpolation") in markdown
+
+
 def test_report_states_assumptions_and_known_differences(quick_report):
     markdown = (quick_report / "report.md").read_text(encoding="utf-8")
     for text in ("## Assumptions", "Identified", "Chosen", "first-order rise",

@@ -386,6 +386,22 @@ def read_csv(path):
     return np.atleast_1d(table["time"]), np.atleast_1d(table["p_command"])
 
 
+def csv_deviation(times, pressures, curve):
+    """Largest |CSV - curve| (Pa): at the CSV's own samples, and between them.
+
+    fmpy interpolates the CSV linearly, so between samples the FMU is given the chord, not
+    the curve. The second figure is that interpolation error, measured at the midpoint of
+    every sample interval (None for a single sample).
+    """
+    at_samples = float(np.max(np.abs(pressures - np.array([curve(float(t)) for t in times]))))
+    if len(times) < 2:
+        return at_samples, None
+    mid_t = 0.5 * (times[1:] + times[:-1])
+    mid_p = 0.5 * (pressures[1:] + pressures[:-1])
+    between = float(np.max(np.abs(mid_p - np.array([curve(float(t)) for t in mid_t]))))
+    return at_samples, between
+
+
 def metric_definitions():
     """The bullet list of definitions in ``metrics``' docstring, one string per figure."""
     from . import metrics
@@ -593,7 +609,7 @@ def build_report(fmu, output, command_csv=None, quick=False, log=_log):
                         "(as `valve-calibrate` writes the example)")
     command_csv = Path(command_csv)
     csv_t, csv_p = read_csv(command_csv)
-    csv_mismatch = float(np.max(np.abs(csv_p - np.array([curve(float(t)) for t in csv_t]))))
+    csv_mismatch, csv_between = csv_deviation(csv_t, csv_p, curve)
 
     log(f"valve-report ({settings.mode}): {fmu} -> {output}")
     figures, runs, per_case = run_cases(fmu, command_csv, settings, log)
@@ -629,6 +645,7 @@ def build_report(fmu, output, command_csv=None, quick=False, log=_log):
     context = {
         "settings": settings, "prov": prov, "bundled": bundled, "curve": curve,
         "command_csv": command_csv, "csv_note": csv_note, "csv_mismatch": csv_mismatch,
+        "csv_between": csv_between,
         "figures": figures, "runs": runs, "per_case": per_case, "study": study,
         "comm_study": comm_study, "pngs": pngs, "elapsed": elapsed,
         "specs": SPECS,
@@ -652,6 +669,8 @@ def report_data(ctx):
         "generated": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "settings": asdict(ctx["settings"]),
         "command_csv": str(ctx["command_csv"]),
+        "command_csv_deviation": {"at_samples": ctx["csv_mismatch"],
+                                  "at_midpoints": ctx["csv_between"]},
         "fmu": {k: v for k, v in ctx["prov"].items() if k != "bundled_calibration"},
         "module_origins": ctx["runs"]["4mm"].extra.get("modules"),
         "calibration": ctx["bundled"],
@@ -692,7 +711,10 @@ def compose(ctx):
         f"interpolated linearly by fmpy and held by the FMU over each communication step"
         + (f"; {ctx['csv_note']}." if ctx["csv_note"] else ".")
         + f" Largest deviation from the curve bundled in the FMU: "
-          f"{ctx['csv_mismatch'] * 1e-5:.2g} bar.",
+          f"{ctx['csv_mismatch'] * 1e-5:.2g} bar at the CSV's own samples"
+        + (f", {ctx['csv_between'] * 1e-5:.2g} bar between them (the linear interpolation, "
+           f"measured at the midpoint of every sample interval)."
+           if ctx["csv_between"] is not None else "."),
         f"Published cases (Tables 1, 2, 4): communication step {s.reference_step:g} s, "
         f"stop time {s.stop_time:g} s, internal RK4 step h = {params4['h']:g} s "
         f"(the FMU's default). Step study: communication step {study['comm_step']:g} s.",
