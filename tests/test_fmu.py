@@ -202,14 +202,17 @@ def test_invalid_parameter_is_reported_and_discards(valve_fmu, changes, expected
                          start_values=changes)
     assert expected in str(info.value)
     assert any(status == "ERROR" and expected in text for status, text in info.value.messages)
-    with FmuInstance(valve_fmu) as fmu:  # the statuses, call by call
+    with FmuInstance(valve_fmu) as fmu:  # the statuses and messages, call by call
         assert fmu.initialize(**changes) == "OK"
-        assert fmu.do_step(0.0, 1e-3) == "DISCARD" and fmu.terminated()
-        assert fmu.get("x", "v", "phase") == (0.0, 0.0, SEATED)
-        assert fmu.do_step(0.0, 1e-3) == "DISCARD"  # stays refused, never crashes
+        for _ in range(2):  # refused, and refused again: no crash, and no step taken
+            fmu.messages.clear()
+            assert fmu.do_step(0.0, 1e-3) == "DISCARD" and fmu.terminated()
+            [(status, text)] = fmu.messages
+            assert status == "ERROR" and text.startswith("doStep at t = 0.0 s refused")
+            assert expected in text  # the quantity, its value and what it violates
+            assert fmu.get("x", "v", "phase") == (0.0, 0.0, SEATED)  # outputs unchanged
         assert fmu.reset() == "OK" and fmu.initialize() == "OK"  # reset: the defaults
         assert fmu.do_step(0.0, 1e-3) == "OK"
-    assert math.isfinite(sum(REFERENCE.as_dict().values()))  # this process is alive
 
 
 def test_nan_input_discards_and_leaves_the_state_unchanged(valve_fmu):
