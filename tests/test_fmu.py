@@ -5,6 +5,7 @@ model runs the FMU in a fresh process, so that its ``valve_model`` is the bundle
 not the one this process imported (modules are cached by name).
 """
 
+import csv
 import functools
 import json
 import math
@@ -114,11 +115,40 @@ def test_bundle_holds_model_package_without_caches(valve_fmu):
     assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
 
 
-def test_fmpy_cli_simulate_without_arguments(valve_fmu, tmp_path):
+def fmpy_cli_simulate(fmu, folder, *options):
+    """Rows of the CSV written by ``fmpy simulate FMU --output-file ... OPTIONS``."""
+    out = folder / "result.csv"
     env = dict(os.environ, MPLBACKEND="Agg")
-    proc = subprocess.run([sys.executable, "-m", "fmpy", "simulate", str(valve_fmu)],
-                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    proc = subprocess.run([sys.executable, "-m", "fmpy", "simulate", str(fmu),
+                           "--output-file", str(out), *options],
+                          cwd=folder, env=env, capture_output=True, text=True, timeout=120)
+    # fmpy exits with 0 even when the FMU discards every step: the output must be checked
     assert proc.returncode == 0, proc.stdout + proc.stderr
+    with open(out, encoding="utf-8", newline="") as stream:
+        return [{name: float(value) for name, value in row.items()}
+                for row in csv.DictReader(stream)]
+
+
+def test_fmpy_cli_simulate(valve_fmu, tmp_path):
+    from fmpy import read_model_description
+    stop = float(read_model_description(str(valve_fmu)).defaultExperiment.stopTime)
+    # without arguments: the default experiment, p_command held at its start (ambient)
+    rows = fmpy_cli_simulate(valve_fmu, tmp_path)
+    times = [row["time"] for row in rows]
+    assert len(rows) > 10 and times[-1] == pytest.approx(stop, rel=1e-12)
+    assert all(a < b for a, b in zip(times, times[1:]))  # no repeated (refused) steps
+    assert all(row["x"] == 0.0 and row["phase"] == SEATED for row in rows)
+    # with the reference command-pressure CSV: a whole opening, to the collar
+    command = fmu_run.REFERENCE_CSV
+    if not command.is_file():
+        rise, grid = reference_rise(), np.linspace(0.0, stop, 1001)
+        command = tmp_path / "command.csv"
+        np.savetxt(command, np.column_stack([grid, [rise(t) for t in grid]]), delimiter=",",
+                   header="time,p_command", comments="", fmt="%.17g")
+    rows = fmpy_cli_simulate(valve_fmu, tmp_path, "--input-file", str(command))
+    assert rows[-1]["time"] == pytest.approx(stop, rel=1e-12)
+    assert max(row["x"] for row in rows) == REFERENCE.x_stroke
+    assert rows[-1]["x_max"] == REFERENCE.x_stroke and rows[-1]["phase"] == FULLY_OPEN
 
 
 # --- agreement with the plain model --------------------------------------------------------
