@@ -1,8 +1,17 @@
 """The built FMU: description, bundling, agreement with the plain model, errors, state.
 
-The FMU is built once per session (``conftest.valve_fmu``). The comparison with the plain
-model runs the FMU in a fresh process, so that its ``valve_model`` is the bundled copy and
-not the one this process imported (modules are cached by name).
+The FMU is built once per session (``conftest.valve_fmu``). Which model code a test runs
+depends on the process the FMU runs in, because Python caches modules by name:
+
+- In a fresh process (``fresh_process=True``, ``run_fresh``, the ``fmpy`` command line) the
+  FMU imports everything from its own ``resources/``: the bundled ``valve_model`` runs. The
+  provenance tests and the equality of the bundled model with the plain model are these.
+- In this pytest process (``FmuInstance``, ``fmu_run.simulate`` without ``fresh_process``)
+  ``valve_model`` is already imported from ``fmu_src/`` (conftest's path, the imports
+  below), so the FMU's adapter (``resources/poppet_valve.py``) and binary drive *that*
+  copy. These tests exercise the adapter and the FMI behaviour in-process: inputs, step
+  sizes, statuses and messages, state, reset (see
+  ``test_in_process_runs_use_this_process_valve_model``).
 """
 
 import csv
@@ -151,7 +160,7 @@ def test_fmpy_cli_simulate(valve_fmu, tmp_path):
     assert rows[-1]["x_max"] == REFERENCE.x_stroke and rows[-1]["phase"] == FULLY_OPEN
 
 
-# --- agreement with the plain model --------------------------------------------------------
+# --- agreement with the plain model (fresh process: the bundled valve_model) ---------------
 def test_fresh_process_run_uses_bundled_modules_and_matches_plain_model(valve_fmu):
     rise, stop = reference_rise(), reference_events()["stop"]
     traj = fmu_run.simulate(valve_fmu, rise, 5e5, stop_time=stop, output_interval=1e-4,
@@ -170,6 +179,7 @@ def test_fresh_process_run_uses_bundled_modules_and_matches_plain_model(valve_fm
     assert set(traj.phase) >= {SEATED, AIR_PHASE, OIL_PHASE, FULLY_OPEN}
 
 
+# --- in this process: the adapter and FMI behaviour with fmu_src's valve_model ------------
 def test_csv_input_equals_callable_input(valve_fmu, tmp_path):
     rise = reference_rise()
     stop = round(reference_events()[LEFT_SEAT] + 0.01, 3)
@@ -183,7 +193,7 @@ def test_csv_input_equals_callable_input(valve_fmu, tmp_path):
     assert from_csv.x[-1] > 0.0
 
 
-# --- communication step sizes ---------------------------------------------------------------
+# --- communication step sizes (in this process, see the module docstring) ------------------
 @pytest.mark.parametrize("stop_time, step", [
     (0.05, 1e-4),      # multiple of h = 5e-6
     (0.05, 3.3e-5),    # not a multiple of h
@@ -220,7 +230,7 @@ def test_fmu_time_is_exactly_the_requested_end_time(valve_fmu):
         assert fmu.messages == []
 
 
-# --- errors --------------------------------------------------------------------------------
+# --- errors (in this process: the adapter's checks, statuses and messages) -----------------
 @pytest.mark.parametrize("changes, expected", [
     ({"m": -1.0}, "m = -1.0 kg is outside the allowed range [0.001, 10000] kg"),
     ({"h": math.nan}, "h = nan s is outside the allowed range [1e-09, 0.01] s"),
@@ -285,7 +295,7 @@ def test_misuse_is_reported(valve_fmu):
         assert fmu.do_step(1e-3, 1e-3) == "DISCARD"
 
 
-# --- FMU state -----------------------------------------------------------------------------
+# --- FMU state (in this process) ------------------------------------------------------------
 def _continue(fmu, t, steps, step, command):
     rows = []
     for _ in range(steps):
@@ -345,6 +355,22 @@ def run_fresh(code, timeout=120):
     src = str(Path(fmu_run.__file__).resolve().parents[1])
     return subprocess.run([sys.executable, "-I", "-c", FRESH.format(src=src) + code],
                           capture_output=True, text=True, timeout=timeout)
+
+
+def test_in_process_runs_use_this_process_valve_model(valve_fmu):
+    # what the module docstring says of the in-process tests: the bundled adapter drives
+    # the valve_model this process imported from fmu_src/, not the FMU's copy
+    import valve_model
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
+        assert fmu.do_step(0.0, 1e-3) == "OK"
+        origins = fmu_run.module_origins()
+    root = Path(__file__).resolve().parents[1]
+    model = Path(origins["valve_model"])
+    assert model.resolve() == Path(valve_model.__file__).resolve()
+    assert "resources" not in model.parts  # not an FMU's copy
+    adapter = Path(origins["poppet_valve"])  # an extraction's resources/ (the first one)
+    assert adapter.parent.name == "resources" and not adapter.resolve().is_relative_to(root)
 
 
 def test_importing_fmu_run_does_not_import_valve_model():
