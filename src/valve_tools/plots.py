@@ -41,6 +41,15 @@ def _save(fig, path):
     return path
 
 
+def _finish_single(fig, ax, title, legend_loc, legend_size, path):
+    """Title, grid and legend of a one-axes figure, then save it."""
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc=legend_loc, fontsize=legend_size, framealpha=0.95)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def phase_intervals(figures, t_end, single_phase=AIR_PHASE):
     """(phase, t0, t1) of one opening, from the measured event instants."""
     out = []
@@ -261,12 +270,9 @@ def command_pressure_figure(csv_time, csv_pc, held_time, held_pc, p_ambient, cra
         inset.set_ylabel("bar, gauge", fontsize=6, labelpad=1)
         inset.legend(fontsize=6, loc="upper left")
         inset.grid(True, alpha=0.3)
-    ax.set_title("Paper Fig. 6: command-pressure profile, as reconstructed (first-order rise)",
-                 fontsize=10)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper left", fontsize=7, framealpha=0.95)
-    fig.tight_layout()
-    return _save(fig, path)
+    return _finish_single(
+        fig, ax, "Paper Fig. 6: command-pressure profile, as reconstructed (first-order rise)",
+        "upper left", 7, path)
 
 
 def step_study_figure(study, path):
@@ -387,9 +393,6 @@ def fillings_figure(cases, path):
     ax.set_ylim(-1.0, 33.0)
     ax.set_xlabel("time t (s), from the start of the command-pressure rise")
     ax.set_ylabel("displacement x (mm)")
-    ax.set_title("Paper Table 4: shortest and longest opening with the 4 mm orifice",
-                 fontsize=10)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower right", fontsize=7.5, framealpha=0.95)
-    fig.tight_layout()
-    return _save(fig, path)
+    return _finish_single(
+        fig, ax, "Paper Table 4: shortest and longest opening with the 4 mm orifice",
+        "lower right", 7.5, path)
