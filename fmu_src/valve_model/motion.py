@@ -58,6 +58,65 @@ def _input_function(value, spec):
     return (lambda t: value), True
 
 
+#: What each event means, for messages (the keys are every event name the model records).
+EVENT_DESCRIPTIONS = {
+    LEFT_SEAT: "left the seat (crack)",
+    OIL_REACHED: "oil reached the orifice: phase 2 starts, velocity reset to 0",
+    FULL_STROKE: "reached full stroke at the collar",
+    LEFT_FULL_STROKE: "left the collar",
+    SEAT_REACHED: "reached the seat",
+    STOPPED: "stopped mid-stroke",
+    STARTED: "started to move from rest mid-stroke",
+    AIR_REGION: "left the oil region on the way down",
+}
+EVENT_NAMES = frozenset(EVENT_DESCRIPTIONS)
+
+
+def _finite(value, label, unit):
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{label} = {value!r} is not a number") from None
+    if not math.isfinite(number):
+        raise ValueError(f"{label} = {number!r} {unit} is not finite")
+    return number
+
+
+def _checked_state(state, x_stroke):
+    """(t, x, v, direction, x_max, events) of a ``get_state`` dict, or ValueError."""
+    if not isinstance(state, dict):
+        raise ValueError(f"state must be a dict, not {type(state).__name__}")
+    missing = {"t", "x", "v", "direction", "x_max", "events"} - set(state)
+    if missing:
+        raise ValueError(f"state lacks {sorted(missing)}")
+    t, x = _finite(state["t"], "state t", "s"), _finite(state["x"], "state x", "m")
+    v, x_max = _finite(state["v"], "state v", "m/s"), _finite(state["x_max"], "state x_max", "m")
+    if not 0.0 <= x <= x_stroke:
+        raise ValueError(f"state x = {x!r} m is outside [0, x_stroke = {x_stroke!r}] m")
+    if not x <= x_max <= x_stroke:
+        raise ValueError(f"state x_max = {x_max!r} m is outside [x = {x!r}, "
+                         f"x_stroke = {x_stroke!r}] m")
+    direction = state["direction"]
+    if type(direction) is not int or direction not in (-1, 0, 1):
+        raise ValueError(f"state direction = {direction!r} must be -1, 0 or +1")
+    if (direction == 0 and v != 0.0) or v * direction < 0.0:
+        raise ValueError(f"state v = {v!r} m/s does not match direction = {direction}")
+    events = state["events"]
+    if not isinstance(events, list):
+        raise ValueError(f"state events = {events!r} must be a list")
+    restored = []
+    for event in events:
+        if not (isinstance(event, (list, tuple)) and len(event) == 3
+                and event[1] in EVENT_NAMES):
+            raise ValueError(f"state event {event!r} is not (time, known name, velocity)")
+        e_t = _finite(event[0], f"state {event[1]} time", "s")
+        e_v = _finite(event[2], f"state {event[1]} velocity", "m/s")
+        if e_t > t:
+            raise ValueError(f"state event {event!r} lies after the state's time t = {t!r} s")
+        restored.append((e_t, event[1], e_v))
+    return t, x, v, direction, x_max, restored
+
+
 class ValveModel:
     """State and integration of the valve (SI units).
 
@@ -99,10 +158,14 @@ class ValveModel:
                 "events": [list(e) for e in self.events]}
 
     def set_state(self, state):
-        self.t, self.x, self.v = float(state["t"]), float(state["x"]), float(state["v"])
-        self.direction = int(state["direction"])
-        self.x_max = float(state["x_max"])
-        self.events = [tuple(e) for e in state["events"]]
+        """Restore a state from ``get_state`` after checking it (ValueError naming the field).
+
+        The state must be one this model can be in: finite, x within [0, x_stroke], x_max
+        within [x, x_stroke], direction -1, 0 or +1 and consistent with the sign of v (0 at
+        rest), events of known names. On error nothing changes.
+        """
+        checked = _checked_state(state, self.params.x_stroke)
+        self.t, self.x, self.v, self.direction, self.x_max, self.events = checked
 
     def event_time(self, name):
         """Time of the first event called ``name``, or None."""
