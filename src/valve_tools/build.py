@@ -1,31 +1,46 @@
-"""Build the valve FMU: pythonfmu, then the completed modelDescription.xml.
+"""Build the valve FMU: pythonfmu, then the completed model description, the native front
+and the documentation.
 
-``build_fmu(path)`` bundles ``fmu_src/poppet_valve.py`` (the slave) and the
-``fmu_src/valve_model`` package (as ``resources/valve_model/``, with
-``reference_calibration.json``, without ``__pycache__``), then completes the model
-description (``valve_tools.fmu_description``) and checks it with ``fmpy validate``.
+``build_fmu(path)``:
 
-pythonfmu builds in a separate Python process: its builder imports the slave and its
-helper modules by name and leaves the source folder on ``sys.path``, which would make a
-later FMU loaded in the same process run those cached copies instead of the bundled ones.
+1. stages the adapter (``fmu_src/poppet_valve.py``) and the model (``fmu_src/valve_model``,
+   with ``reference_calibration.json``, without caches) as the package
+   ``valve_fmu_<digest>`` (``valve_tools.bundle``), and a slave module that imports the
+   adapter's class from it;
+2. runs pythonfmu's builder on them, in a separate Python process: the builder imports the
+   slave and leaves the staging folder on ``sys.path``;
+3. completes ``modelDescription.xml`` (``valve_tools.fmu_description``), compiles the native
+   front (``valve_tools.native``) for the FMU's GUID and makes it the Linux binary, with
+   pythonfmu's binary beside it, and adds ``documentation/index.html``;
+4. checks the contents and, with ``validate``, runs ``fmpy validate``.
+
+Without a C compiler the FMU keeps pythonfmu's plain Linux binary, and a ``NoFrontWarning``
+says what that costs (see the README).
 """
 
 import argparse
+import hashlib
 import json
 import os
 import shutil
 import subprocess
 import sys
 import tempfile
+import warnings
+import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-from .fmu_description import rewrite_fmu
+from . import bundle, native
+from .fmu_description import complete_model_description
 
-FMU_SRC = Path(__file__).resolve().parents[2] / "fmu_src"
+FMU_SRC = native.FMU_SRC
 SLAVE_SCRIPT = "poppet_valve.py"
 MODEL_PACKAGE = "valve_model"
 MODEL_IDENTIFIER = "PoppetValve"
+LINUX_BINARY = f"binaries/linux64/{MODEL_IDENTIFIER}.so"
+INNER_BINARY = f"binaries/linux64/{native.INNER_LIBRARY}"
+DOCUMENTATION = "documentation/index.html"
 
 _BUILD_SCRIPT = r"""
 import json, sys
@@ -35,31 +50,82 @@ FmuBuilder.build_FMU(args["script"], dest=args["dest"], project_files=args["proj
                      canGetAndSetFMUstate=True, canSerializeFMUstate=True)
 """
 
+_SLAVE_MODULE = '''"""The module pythonfmu loads for this FMU (resources/slavemodule.txt names it).
+
+The slave class lives in the package {package}, named after the sources it was built from:
+Python caches modules by name, and this keeps other valve FMUs in the same process apart.
+Importing the class, rather than defining it here, also stops pythonfmu from creating a new
+class (and leaking it) at every fmi2Instantiate.
+"""
+
+from {package}.poppet_valve import PoppetValve  # noqa: F401
+
+# pythonfmu 0.7.0's binary runs this module's code again at every fmi2Instantiate, in this
+# module's namespace, and then releases one reference to that namespace too many
+# (Py_DECREF of PyModule_GetDict's borrowed result in findClass). One reference kept here
+# per run balances it; without it the namespace is freed after a few instances.
+globals().setdefault("_NAMESPACE_REFERENCES", []).append(globals())
+'''
+
+_PACKAGE_INIT = '''"""The valve FMU's Python code: the adapter (poppet_valve) and the model (valve_model)."""
+'''
+
 
 class BuildError(RuntimeError):
     """The FMU could not be built or does not validate."""
 
 
-def _stage(stage_dir, fmu_src):
-    """Copy the slave and the model package, without caches, into ``stage_dir``."""
-    script = fmu_src / SLAVE_SCRIPT
-    package = fmu_src / MODEL_PACKAGE
+class NoFrontWarning(UserWarning):
+    """The FMU was built without its native front (no C compiler)."""
+
+
+def _sources(fmu_src):
+    """(relative path, file) of every source bundled into the FMU, sorted."""
+    script, package = fmu_src / SLAVE_SCRIPT, fmu_src / MODEL_PACKAGE
     for path in (script, package / "__init__.py", package / "reference_calibration.json"):
         if not path.is_file():
             raise BuildError(f"{path} not found (expected the project's fmu_src folder)")
-    shutil.copy2(script, stage_dir / SLAVE_SCRIPT)
-    shutil.copytree(package, stage_dir / MODEL_PACKAGE,
-                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.pyo", ".*"))
-    return stage_dir / SLAVE_SCRIPT, stage_dir / MODEL_PACKAGE
+    files = [(SLAVE_SCRIPT, script)]
+    for path in sorted(package.rglob("*")):
+        parts = path.relative_to(package).parts
+        if path.is_file() and not any(p == "__pycache__" or p.startswith(".") for p in parts) \
+                and path.suffix not in (".pyc", ".pyo"):
+            files.append(("/".join((MODEL_PACKAGE,) + parts), path))
+    return files
 
 
-def _check_contents(fmu_path):
+def bundle_package(fmu_src=FMU_SRC):
+    """The package name the FMU built from ``fmu_src`` gets: a digest of its sources."""
+    digest = hashlib.sha256()
+    for relative, path in _sources(Path(fmu_src)):
+        digest.update(relative.encode() + b"\0" + path.read_bytes() + b"\0")
+    return bundle.PACKAGE_PREFIX + digest.hexdigest()[:12]
+
+
+def _stage(stage_dir, fmu_src):
+    """Write the slave module and the bundle package into ``stage_dir``."""
+    package = bundle_package(fmu_src)
+    package_dir = stage_dir / package
+    for relative, path in _sources(fmu_src):
+        target = package_dir / relative
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(path, target)
+    (package_dir / "__init__.py").write_text(_PACKAGE_INIT, encoding="utf-8")
+    script = stage_dir / f"{bundle.slave_module(package)}.py"
+    script.write_text(_SLAVE_MODULE.format(package=package), encoding="utf-8")
+    return script, package_dir, package
+
+
+def _check_contents(fmu_path, package, with_front):
     with zipfile.ZipFile(fmu_path) as zf:
         names = set(zf.namelist())
-    required = {"modelDescription.xml", f"resources/{SLAVE_SCRIPT}",
-                f"resources/{MODEL_PACKAGE}/__init__.py",
-                f"resources/{MODEL_PACKAGE}/reference_calibration.json",
-                "resources/slavemodule.txt"}
+    required = {"modelDescription.xml", LINUX_BINARY, DOCUMENTATION,
+                f"resources/{bundle.slave_module(package)}.py", "resources/slavemodule.txt",
+                bundle.member(package, SLAVE_SCRIPT), bundle.member(package, "__init__.py"),
+                bundle.member(package, MODEL_PACKAGE, "__init__.py"),
+                bundle.member(package, *bundle.CALIBRATION)}
+    if with_front:
+        required.add(INNER_BINARY)
     missing = required - names
     if missing:
         raise BuildError(f"{fmu_path} lacks {sorted(missing)}")
@@ -68,11 +134,41 @@ def _check_contents(fmu_path):
         raise BuildError(f"{fmu_path} contains caches: {stray}")
 
 
+def _repack(source, target, members):
+    """Copy the zip ``source`` to ``target`` with ``members`` (name -> bytes) replaced/added."""
+    with zipfile.ZipFile(source) as src, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            if item.filename not in members:
+                dst.writestr(item, src.read(item), compress_type=zipfile.ZIP_DEFLATED)
+        for name, data in members.items():
+            info = zipfile.ZipInfo(name, date_time=(2020, 1, 1, 0, 0, 0))
+            info.external_attr = 0o644 << 16
+            dst.writestr(info, data, compress_type=zipfile.ZIP_DEFLATED)
+
+
+def _front(guid, tmp, pythonfmu_binary):
+    """Members that put the front in front of pythonfmu's binary, or {} (with a warning)."""
+    try:
+        library = native.compile_front(guid, tmp / "front.so")
+    except native.CompileError as exc:
+        warnings.warn(NoFrontWarning(
+            f"the FMU is built without its native front ({exc}). Its Linux binary is "
+            f"pythonfmu's own: a non-Python host must preload libpython "
+            f"(LD_PRELOAD=libpython3.X.so, and PYTHONHOME as needed), refused values are "
+            f"reported as fmi2Discard at the next fmi2DoStep instead of the standard's "
+            f"statuses, and log messages are not escaped for printf-style loggers. Install "
+            f"a C compiler (or set CC) and build again."), stacklevel=3)
+        return {}
+    return {LINUX_BINARY: library.read_bytes(), INNER_BINARY: pythonfmu_binary}
+
+
 def build_fmu(output_path="valve.fmu", validate=True, fmu_src=FMU_SRC) -> Path:
     """Build the FMU at ``output_path`` and return its path.
 
     With ``validate`` the result must pass ``fmpy.validation.validate_fmu``.
     """
+    from .fmu_documentation import render_documentation
+
     output_path = Path(output_path).resolve()
     if output_path.suffix != ".fmu":
         raise BuildError(f"{output_path}: the FMU file name must end in .fmu")
@@ -81,23 +177,32 @@ def build_fmu(output_path="valve.fmu", validate=True, fmu_src=FMU_SRC) -> Path:
         tmp = Path(tmp)
         stage = tmp / "stage"
         stage.mkdir()
-        script, package = _stage(stage, Path(fmu_src))
+        script, package_dir, package = _stage(stage, Path(fmu_src))
         built = tmp / f"{MODEL_IDENTIFIER}.fmu"
-        args = {"script": str(script), "dest": str(built), "project_files": [str(package)]}
+        args = {"script": str(script), "dest": str(built), "project_files": [str(package_dir)]}
         env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
         proc = subprocess.run([sys.executable, "-c", _BUILD_SCRIPT, json.dumps(args)],
                               cwd=stage, env=env, capture_output=True, text=True)
         if proc.returncode != 0 or not built.is_file():
             raise BuildError(f"pythonfmu build failed (exit {proc.returncode}):\n"
                              f"{proc.stdout}{proc.stderr}")
-        rewrite_fmu(built)
-        _check_contents(built)
+        with zipfile.ZipFile(built) as archive:
+            description = complete_model_description(archive.read("modelDescription.xml"))
+            pythonfmu_binary = archive.read(LINUX_BINARY)
+        guid = ET.fromstring(description).get("guid")
+        members = {"modelDescription.xml": description}
+        members.update(_front(guid, tmp, pythonfmu_binary))
+        members[DOCUMENTATION] = render_documentation(description,
+                                                      with_front=LINUX_BINARY in members)
+        packed = tmp / "packed.fmu"
+        _repack(built, packed, members)
+        _check_contents(packed, package, with_front=INNER_BINARY in members)
         if validate:
             from fmpy.validation import validate_fmu
-            problems = validate_fmu(str(built))
+            problems = validate_fmu(str(packed))
             if problems:
                 raise BuildError("fmpy validate reports:\n" + "\n".join(problems))
-        shutil.move(str(built), str(output_path))
+        shutil.move(str(packed), str(output_path))
     return output_path
 
 
@@ -107,13 +212,26 @@ def main(argv=None):
                         help="path of the FMU to write (default: ./valve.fmu)")
     parser.add_argument("--no-validate", action="store_true",
                         help="skip the fmpy validation of the result")
+    parser.add_argument("--cross-check", type=Path, default=None, metavar="DIR",
+                        help="write the FMU in the FMI cross-check layout into DIR "
+                             "(default: cross-check/ beside the FMU)")
+    parser.add_argument("--no-cross-check", action="store_true",
+                        help="do not write the cross-check folder")
     args = parser.parse_args(argv)
     try:
-        path = build_fmu(args.output, validate=not args.no_validate)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", NoFrontWarning)
+            path = build_fmu(args.output, validate=not args.no_validate)
+        for warning in caught:
+            print(f"valve-build: WARNING: {warning.message}", file=sys.stderr)
     except BuildError as exc:
         print(f"valve-build: {exc}", file=sys.stderr)
         return 1
     print(path)
+    if not args.no_cross_check:
+        from .cross_check import write_cross_check
+        folder = args.cross_check or path.parent / "cross-check"
+        print(write_cross_check(path, folder))
     return 0
 
 

@@ -12,16 +12,12 @@ only. This module adds what an FMI 2.0 importer expects and ``fmpy validate`` ch
 - a complete ``ModelStructure`` with ``InitialUnknowns`` (outputs and ``c_oil``);
 - a ``DefaultExperiment``.
 
-The FMU's binary never reads ``modelDescription.xml``, so rewriting it after the build is
-safe. Variables are matched by name, so the order in which the slave registers them
-does not matter.
+The FMU's binaries never read ``modelDescription.xml``, so completing it after pythonfmu's
+build is safe (``valve_tools.build`` does it). Variables are matched by name, so the order in
+which the slave registers them does not matter.
 """
 
-import shutil
-import tempfile
 import xml.etree.ElementTree as ET
-import zipfile
-from pathlib import Path
 
 from valve_model import INPUT_SPECS, SPECS, ValveParameters
 
@@ -159,25 +155,3 @@ def complete_model_description(xml_text, default_experiment=None):
     root.extend(children)
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
-
-
-def rewrite_fmu(fmu_path, default_experiment=None):
-    """Complete the ``modelDescription.xml`` inside the FMU at ``fmu_path`` (in place)."""
-    fmu_path = Path(fmu_path)
-    with zipfile.ZipFile(fmu_path) as src:
-        xml_text = src.read("modelDescription.xml")
-        new_xml = complete_model_description(xml_text, default_experiment)
-        with tempfile.NamedTemporaryFile(dir=fmu_path.parent, suffix=".fmu.tmp",
-                                         delete=False) as tmp:
-            tmp_path = Path(tmp.name)
-        try:
-            with zipfile.ZipFile(tmp_path, "w", zipfile.ZIP_DEFLATED) as dst:
-                for item in src.infolist():
-                    data = new_xml if item.filename == "modelDescription.xml" else src.read(item)
-                    dst.writestr(item, data, compress_type=zipfile.ZIP_DEFLATED)
-        except BaseException:
-            tmp_path.unlink(missing_ok=True)
-            raise
-    shutil.copymode(fmu_path, tmp_path)  # NamedTemporaryFile is private (0600)
-    shutil.move(str(tmp_path), str(fmu_path))
-    return fmu_path

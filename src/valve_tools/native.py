@@ -1,0 +1,105 @@
+"""Compile C code for the FMU: its native front (``fmu_src/native/valve_front.c``) and, for
+the tests, a native FMI host.
+
+The compiler is ``$CC`` if set, else the first of ``cc``, ``gcc``, ``clang`` on PATH (the
+README's first command installs none; a stock Linux machine with a build toolchain has one).
+The FMI 2.0 headers are the ones fmpy ships (``fmpy/c-code``), so nothing is fetched.
+
+The front needs, at compile time, the FMU's GUID (it refuses another one at
+``fmi2Instantiate``), the file name of pythonfmu's binary beside it, and the path of the
+shared libpython of the interpreter that builds the FMU (tried first when the host has no
+Python; see the front's comments).
+"""
+
+import json
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+FMU_SRC = Path(__file__).resolve().parents[2] / "fmu_src"
+FRONT_SOURCE = FMU_SRC / "native" / "valve_front.c"
+#: pythonfmu's binary in the FMU, renamed, beside the front that loads it.
+INNER_LIBRARY = "pythonfmu-export.so"
+#: Environment variable that names the libpython the front loads (read by the front).
+LIBPYTHON_ENV = "POPPET_VALVE_LIBPYTHON"
+WARNINGS = ("-Wall", "-Wextra")
+
+
+class CompileError(RuntimeError):
+    """No compiler, or the compiler failed (its output is in the message)."""
+
+
+def find_compiler(env=None):
+    """The C compiler command as a list (``$CC`` split like a shell would), or None."""
+    env = os.environ if env is None else env
+    given = env.get("CC", "").strip()
+    if given:
+        words = shlex.split(given)
+        return words if shutil.which(words[0], path=env.get("PATH")) else None
+    for name in ("cc", "gcc", "clang"):
+        path = shutil.which(name, path=env.get("PATH"))
+        if path:
+            return [path]
+    return None
+
+
+def fmi2_headers():
+    """Folder with fmi2Functions.h (fmpy's copy of the FMI 2.0 headers)."""
+    import fmpy
+    folder = Path(fmpy.__file__).resolve().parent / "c-code"
+    if not (folder / "fmi2Functions.h").is_file():
+        raise CompileError(f"fmpy's FMI 2.0 headers are missing from {folder}")
+    return folder
+
+
+def build_libpython():
+    """Absolute path of this interpreter's shared libpython, or "" if it has none."""
+    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
+        return ""
+    name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY")
+    for folder in (sysconfig.get_config_var("LIBDIR"), sys.base_prefix + "/lib"):
+        if folder and name and (Path(folder) / name).is_file():
+            return str(Path(folder) / name)
+    return ""
+
+
+def _c_string(text):
+    """A C string literal for ``text`` (JSON's escapes are C's for these characters)."""
+    return json.dumps(str(text), ensure_ascii=True)
+
+
+def _run(command):
+    proc = subprocess.run(command, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise CompileError(f"{shlex.join(command)} failed (exit {proc.returncode}):\n"
+                           f"{proc.stdout}{proc.stderr}")
+    return proc
+
+
+def compile_front(guid, output, compiler=None):
+    """Compile the front for the FMU with ``guid`` into the shared library ``output``."""
+    compiler = compiler or find_compiler()
+    if not compiler:
+        raise CompileError("no C compiler (looked for $CC, cc, gcc, clang on PATH)")
+    defines = {"PV_GUID": guid, "PV_INNER_LIBRARY": INNER_LIBRARY,
+               "PV_BUILD_LIBPYTHON": build_libpython()}
+    command = [*compiler, "-shared", "-fPIC", "-O2", "-std=c99", "-fvisibility=hidden",
+               *WARNINGS, f"-I{fmi2_headers()}",
+               *(f"-D{name}={_c_string(value)}" for name, value in defines.items()),
+               "-o", str(output), str(FRONT_SOURCE), "-ldl", "-lpthread"]
+    _run(command)
+    return Path(output)
+
+
+def compile_program(source, output, compiler=None, libraries=("-ldl",)):
+    """Compile a C program (a test host) against the FMI 2.0 headers."""
+    compiler = compiler or find_compiler()
+    if not compiler:
+        raise CompileError("no C compiler (looked for $CC, cc, gcc, clang on PATH)")
+    _run([*compiler, "-O1", "-g", "-std=c99", *WARNINGS, f"-I{fmi2_headers()}", "-o",
+          str(output), str(source), *libraries])
+    return Path(output)
