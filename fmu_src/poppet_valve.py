@@ -1,12 +1,10 @@
-"""FMI 2.0 co-simulation slave of the poppet valve (pythonfmu 0.7.0).
+"""FMI 2.0 co-simulation slave of the poppet valve (pythonfmu 0.7.0): a thin adapter.
 
-A thin adapter: it holds no physics. It stores the FMI variables, builds a
-``valve_model.ValveModel`` from ``valve_model.ValveParameters`` when initialization ends,
-and in each ``doStep`` advances it with the inputs held at the values set before the
-step. Names, defaults, descriptions and bounds come from ``valve_model.parameters``
-(``SPECS``, ``INPUT_SPECS``, ``ValveParameters.reference()``); units, bounds and the
-model structure are added to ``modelDescription.xml`` after the build by
-``valve_tools.fmu_description``.
+It holds no physics. It stores the FMI variables, builds a ``valve_model.ValveModel`` from
+``valve_model.ValveParameters`` when initialization ends, and in each ``doStep`` advances it
+with the inputs held at the values set before the step. Names, defaults, descriptions and
+bounds come from ``valve_model.parameters``; units, bounds and the model structure are added
+to ``modelDescription.xml`` after the build by ``valve_tools.fmu_description``.
 
 Interface
 ---------
@@ -18,60 +16,64 @@ Interface
 - parameters (Real, fixed): ``m k x_c f A_piston A_poppet A_stem A_piston1 d_orifice C_d
   rho_oil x_air x_stroke p_ambient g h``; calculated parameter ``c_oil`` (Eq. 8).
 
-Errors
-------
-Measured with pythonfmu 0.7.0 under fmpy 0.3.32: a Python exception that escapes any
-slave method (setter, getter, ``exit_initialization_mode``, ``do_step``, FMU-state hooks)
-becomes ``fmi2Fatal`` with ``repr(exc)`` (from a setter even that is lost: "unknown
-error"); the binary then releases its reference to the Python instance, and a second
-exception in ``do_step`` followed by one more call crashed the host with a segmentation
-fault. An exception while the slave script runs or the class is constructed (in
-``fmi2Instantiate``) crashed the host at once. ``do_step`` returning False gives
-``fmi2Discard`` and sets the ``fmi2Terminated`` status (fmpy's ``simulate_fmu`` then stops
-quietly and returns the samples so far), and the instance stays usable. Messages queued with ``self.log`` reach the importer after the
-call returns, and only when the instance was created with logging on.
+How a refusal reaches the host
+------------------------------
+pythonfmu's binary returns fmi2OK from every call whose Python method returns, and
+fmi2Fatal (or a crash) when it raises. So this class never raises: it reports a value or a
+call it refuses by *logging* it, with the status the call must return, and the FMU's
+native front (``fmu_src/native/valve_front.c``) returns the worst status logged during a
+call as that call's status (and keeps FMI 2.0's state machine):
 
-So no exception ever leaves this class. Every problem is logged with status
-``fmi2Error`` and a message naming the quantity, its value and the allowed range, and is
-reported to the master as ``fmi2Discard`` from ``doStep``:
+- ``fmi2Error``: a parameter that is not finite or outside its range (``fmi2SetReal``), a
+  parameter set that is inconsistent (``fmi2ExitInitializationMode``), a fixed parameter
+  set to a new value after initialization, a set of an output, of ``c_oil`` or of an
+  unknown variable, a ``doStep`` that cannot be carried out (an input was refused, the
+  start time is not the FMU's time, the integration fails), a state that cannot be
+  restored. The model state is left as it was.
+- ``fmi2Discard``: an input that is not finite or outside its range, at ``fmi2SetReal``
+  (FMI 2.0, section 2.1.3): the value is not taken, and the next ``doStep`` is refused
+  with fmi2Error until a valid value is set.
 
-- an invalid input (NaN, out of range): that ``doStep`` returns ``fmi2Discard`` and the
-  model state is unchanged (``ValveModel.advance`` restores it). pythonfmu also sets the
-  ``fmi2Terminated`` status, so a master that honours it (fmpy does) ends the run there;
-  a master that drives the instance itself can set a valid input and repeat the step;
-- an invalid parameter (NaN, out of range, or a cross-check of ``ValveParameters`` such as
-  A_stem < A_piston): logged when set (range of the single quantity) and when
-  initialization ends (the full check); then every ``doStep`` returns ``fmi2Discard``
-  until ``fmi2Reset`` or a successful ``fmi2SetFMUstate``;
-- a ``doStep`` whose start time is not the FMU's time (1e-9 relative): that ``doStep``
-  returns ``fmi2Discard``, nothing changes;
-- a request that has to be ignored (setting a fixed parameter after initialization,
-  setting an output or ``c_oil``, an unknown value reference, a state that cannot be
-  restored): logged, ignored, and then, as after an invalid parameter, every ``doStep``
-  returns ``fmi2Discard``, because the master's idea of the FMU is no longer true.
+Messages carry the categories declared in ``log_categories``: ``logEvents`` (status OK)
+reports the valve's events with their times; the others are named after their status.
 
-fmpy reads ``fmi2Discard`` with ``fmi2Terminated`` as the end of the run and returns the
-samples so far without raising (``fmpy simulate`` exits 0); ``valve_tools.fmu_run``
-checks the end time and the messages and raises.
+Without the front (an FMU built on a machine without a C compiler, or the Windows binary)
+the statuses are pythonfmu's own: every call returns fmi2OK and a refused value shows up as
+fmi2Discard at the next ``doStep`` (the first error is latched in ``_error`` for that).
 
 FMU state
 ---------
-``fmi2GetFMUstate``/``SetFMUstate`` and serialization cover the whole instance: the
-parameter and input values, the error flag and the ValveModel state (t, x, v, direction,
-events). ``fmi2Reset`` re-runs ``__init__``, which is cheap and gives the defaults.
+``fmi2GetFMUstate``/``SetFMUstate`` and serialization cover the whole instance: parameter
+and input values, refused inputs, the error latch and the ValveModel state. A state to be
+restored is checked like any input (``ValveParameters``, ``ValveModel.set_state``).
+``fmi2Reset`` re-runs ``__init__``, which is cheap and gives the defaults.
+
+Inside the FMU this module and ``valve_model`` live in a package named after the build's
+content (``valve_fmu_<digest>``), so that several valve FMUs in one process each run their
+own code (Python caches modules by name); in the source tree they are top-level modules.
 """
 
 import math
-import os
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
-from valve_model import (INPUT_SPECS, SEATED, SPECS, STANDARD_UPSTREAM_PRESSURE, ValveModel,
-                         ValveParameters, load_calibration)
+try:  # never raise while pythonfmu's binary loads this module: that crashes the host
+    if __package__:  # inside the FMU: the model bundled beside this module
+        from .valve_model import (EVENT_DESCRIPTIONS, INPUT_SPECS, SEATED, SPECS,
+                                  STANDARD_UPSTREAM_PRESSURE, ValveModel, ValveParameters)
+    else:  # the source tree
+        from valve_model import (EVENT_DESCRIPTIONS, INPUT_SPECS, SEATED, SPECS,
+                                 STANDARD_UPSTREAM_PRESSURE, ValveModel, ValveParameters)
+    # This build's defaults, read once: its extraction folder may be deleted later while
+    # the process keeps the module.
+    _DEFAULTS = ValveParameters.reference().as_dict()
+    _LOAD_ERROR = None
+except Exception as _exc:  # reported by every instance, see PoppetValve.__init__
+    _LOAD_ERROR = f"the valve model cannot be loaded: {_exc!r}"
+    SPECS, INPUT_SPECS, _DEFAULTS = {}, {}, {}
 
 PARAMETER_NAMES = tuple(SPECS)
-_DEFAULTS_CACHE = {}  # calibration file -> (defaults, error)
 INPUT_NAMES = ("p_command", "p_upstream")
 OUTPUT_DESCRIPTIONS = {
     "x": "Displacement of the poppet from the seat",
@@ -83,7 +85,10 @@ OUTPUT_DESCRIPTIONS = {
 }
 C_OIL_DESCRIPTION = ("Quadratic damping coefficient of the oil phase (Eq. 8), "
                      "rho_oil A_piston1 / 2 ((A_piston - A_stem) / (C_d A_or))^2")
-_STATE_VERSION = 1
+EVENTS = "logEvents"
+_STATE_VERSION = 2
+#: Relative tolerance on a doStep's start time against the FMU's time.
+TIME_TOLERANCE = 1e-9
 
 
 class PoppetValve(Fmi2Slave):
@@ -92,18 +97,28 @@ class PoppetValve(Fmi2Slave):
     author = "poppet-valve-fmu"
     description = ("Pneumatically operated poppet valve with two-fluid (air/oil) damping: "
                    "paper's Eqs. 8-30, event-exact RK4 inside doStep")
+    log_categories = {
+        EVENTS: "Events of the valve with their times: leaving the seat, oil reaching the "
+                "orifice, full stroke, seating, stops (status OK)",
+        "logStatusWarning": "Messages with status fmi2Warning",
+        "logStatusDiscard": "Refused input values (status fmi2Discard)",
+        "logStatusError": "Refused values and calls (status fmi2Error)",
+        "logStatusFatal": "Messages with status fmi2Fatal",
+    }
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        defaults, self._error = _defaults(self.resources)  # error: every doStep discards
-        self._params = dict(defaults)
-        self._inputs = {"p_command": self._params["p_ambient"],
-                        "p_upstream": STANDARD_UPSTREAM_PRESSURE}
-        self._outputs = {"x": 0.0, "v": 0.0, "phase": SEATED, "opening": 0.0, "x_max": 0.0}
+        self._error = _LOAD_ERROR  # the first fmi2Error: without the front, doStep refuses
+        self._params = dict(_DEFAULTS)
+        self._inputs = {"p_command": self._params.get("p_ambient", math.nan),
+                        "p_upstream": STANDARD_UPSTREAM_PRESSURE if _DEFAULTS else math.nan}
+        self._refused = {}  # input name -> why its last value was refused
+        self._outputs = {"x": 0.0, "v": 0.0, "phase": 0, "opening": 0.0, "x_max": 0.0}
         self._start_time = 0.0
         self._model = None   # built at the end of initialization
-        if self._error:
-            self._log_error(self._error)
+        if _LOAD_ERROR:
+            self.log(_LOAD_ERROR, Fmi2Status.error)
+            return
 
         for name in PARAMETER_NAMES:
             self.register_variable(Real(
@@ -132,27 +147,40 @@ class PoppetValve(Fmi2Slave):
         return lambda: store[name]
 
     def _parameter_setter(self, name):
+        spec = SPECS[name]
+
         def setter(value):
-            if self._model is not None:
-                self._fail(f"{name} is a fixed parameter and cannot change after "
-                           f"initialization (it stays {self._params[name]!r}); "
-                           f"use fmi2Reset to start again")
+            present = self._params[name]
+            if self._model is not None:  # fixed: settable only until initialization ends
+                if _as_float(value) == present:
+                    return
+                self._refuse(f"{name} is a fixed parameter: it can be set only before "
+                             f"fmi2ExitInitializationMode ({value!r} refused, it stays "
+                             f"{present!r} {spec.unit}); use fmi2Reset to start again")
                 return
-            self._params[name] = _as_float(value)
             try:
-                SPECS[name].check(value)
+                self._params[name] = spec.check(value)
             except ValueError as exc:
-                self._log_error(f"invalid parameter: {exc}")
+                self._refuse(f"invalid parameter: {exc} (it stays {present!r} {spec.unit})")
         return setter
 
     def _input_setter(self, name):
-        def setter(value):  # checked by ValveModel.advance at the next doStep
-            self._inputs[name] = _as_float(value)
+        spec = INPUT_SPECS[name]
+
+        def setter(value):
+            try:
+                self._inputs[name] = spec.check(value)
+            except ValueError as exc:
+                self._refused[name] = str(exc)
+                self.log(f"input refused: {exc}; the next fmi2DoStep is refused until a "
+                         f"valid {name} is set", Fmi2Status.discard)
+            else:
+                self._refused.pop(name, None)
         return setter
 
     def _read_only_setter(self, name):
         def setter(value):
-            self._fail(f"{name} is not settable (value {value!r} ignored)")
+            self._refuse(f"{name} is not settable (value {value!r} refused)")
         return setter
 
     def _get(self, vrs, kind, cast, fallback):
@@ -162,7 +190,7 @@ class PoppetValve(Fmi2Slave):
             if isinstance(var, kind):
                 values.append(cast(var.getter()))
             else:
-                self._log_error(f"there is no {kind.__name__} variable with valueReference {vr}")
+                self._refuse(f"there is no {kind.__name__} variable with valueReference {vr}")
                 values.append(fallback)
         return values
 
@@ -172,8 +200,8 @@ class PoppetValve(Fmi2Slave):
             if isinstance(var, kind):
                 var.setter(value)
             else:
-                self._fail(f"there is no {kind.__name__} variable with valueReference {vr} "
-                           f"(value {value!r} ignored)")
+                self._refuse(f"there is no {kind.__name__} variable with valueReference {vr} "
+                             f"(value {value!r} refused)")
 
     def get_real(self, vrs):
         return self._get(vrs, Real, float, math.nan)
@@ -205,7 +233,7 @@ class PoppetValve(Fmi2Slave):
         try:
             return ValveParameters(**self._params).c_oil
         except Exception as exc:
-            self._log_error(f"c_oil cannot be computed: {exc}")
+            self._refuse(f"c_oil cannot be computed: {exc}")
             return math.nan
 
     # --- FMI life cycle -----------------------------------------------------------------------
@@ -220,11 +248,8 @@ class PoppetValve(Fmi2Slave):
             if not math.isfinite(self._start_time):
                 raise ValueError(f"start time = {self._start_time!r} s is not finite")
             model = ValveModel(params, t0=self._start_time)
-        except (ValueError, ArithmeticError) as exc:
-            self._fail(f"invalid parameters: {exc}")
-            return
         except Exception as exc:  # an escaping exception would be fmi2Fatal
-            self._fail(f"initialization failed: {exc!r}")
+            self._refuse(f"invalid parameters: {exc}")
             return
         self._model = model
         self._publish()
@@ -232,26 +257,26 @@ class PoppetValve(Fmi2Slave):
     def do_step(self, current_time, step_size):
         model = self._model
         if self._error is not None:
-            self._log_error(f"doStep at t = {current_time!r} s refused: {self._error}")
-            return False
+            return self._refuse_step(f"doStep at t = {current_time!r} s refused: {self._error}")
         if model is None:
-            self._log_error("doStep before the end of initialization")
-            return False
-        if abs(current_time - model.t) > 1e-9 * max(1.0, abs(model.t)):
-            self._log_error(f"doStep from t = {current_time!r} s, but the FMU is at "
-                            f"t = {model.t!r} s (use fmi2SetFMUstate to go back)")
-            return False
+            return self._refuse_step("doStep before the end of initialization")
+        if self._refused:
+            why = "; ".join(self._refused.values())
+            return self._refuse_step(f"doStep at t = {current_time!r} s refused: an input was "
+                                     f"refused and no valid value has been set since ({why})")
+        if abs(current_time - model.t) > TIME_TOLERANCE * max(1.0, abs(model.t)):
+            return self._refuse_step(f"doStep from t = {current_time!r} s, but the FMU is at "
+                                     f"t = {model.t!r} s (use fmi2SetFMUstate to go back)")
+        n_events = len(model.events)
         try:
             model.advance(current_time + step_size, self._inputs["p_command"],
                           self._inputs["p_upstream"])
-        except (ValueError, ArithmeticError) as exc:  # the model state is unchanged
-            self._log_error(f"doStep from t = {current_time!r} s over {step_size!r} s "
-                            f"refused: {exc}")
-            return False
-        except Exception as exc:  # an escaping exception would be fmi2Fatal, see above
-            self._log_error(f"doStep failed: {exc!r}")
-            return False
+        except Exception as exc:  # the model state is unchanged (ValveModel.advance)
+            return self._refuse_step(f"doStep from t = {current_time!r} s over {step_size!r} s "
+                                     f"refused: {exc}")
         self._publish()
+        if len(model.events) != n_events:
+            self._log_events(n_events)
         return True
 
     def _publish(self):
@@ -259,12 +284,20 @@ class PoppetValve(Fmi2Slave):
         out["x"], out["v"], out["phase"], out["opening"], out["x_max"] = (
             model.x, model.v, int(model.phase), model.opening, model.x_max)
 
+    def _log_events(self, first):
+        model = self._model
+        for time, name, velocity in model.events[first:]:
+            self.log(f"t = {time:.9g} s: {EVENT_DESCRIPTIONS[name]} (velocity just before "
+                     f"{velocity:.6g} m/s)", Fmi2Status.ok, EVENTS)
+
     # --- FMU state ----------------------------------------------------------------------------
     def _get_fmu_state(self):
         return {
             "version": _STATE_VERSION,
+            "build": __package__ or "source",
             "parameters": dict(self._params),
             "inputs": dict(self._inputs),
+            "refused": dict(self._refused),
             "start_time": self._start_time,
             "error": self._error,
             "model": None if self._model is None else self._model.get_state(),
@@ -272,24 +305,15 @@ class PoppetValve(Fmi2Slave):
 
     def _set_fmu_state(self, state):
         try:
-            if "invalid" in state:
-                raise ValueError(state["invalid"])
-            if state.get("version") != _STATE_VERSION:
-                raise ValueError(f"not a state of this FMU (version {state.get('version')!r})")
-            params = {name: float(state["parameters"][name]) for name in PARAMETER_NAMES}
-            inputs = {name: float(state["inputs"][name]) for name in INPUT_NAMES}
-            model = None
-            if state["model"] is not None:
-                model = ValveModel(ValveParameters(**params))
-                model.set_state(state["model"])
-            error = state["error"]
-            start_time = float(state["start_time"])
+            restored = _checked_fmu_state(state)
         except Exception as exc:
-            self._fail(f"fmi2SetFMUstate: the state cannot be restored ({exc}); "
-                       f"the FMU kept its previous state")
+            self._refuse(f"fmi2SetFMUstate: the state cannot be restored ({exc}); the FMU "
+                         f"kept its previous state", latch=False)
             return
+        params, inputs, refused, start_time, error, model = restored
         self._params.update(params)  # in place: the getters hold these dicts
         self._inputs.update(inputs)
+        self._refused = refused
         self._start_time, self._model, self._error = start_time, model, error
         if model is not None:
             self._publish()
@@ -303,36 +327,48 @@ class PoppetValve(Fmi2Slave):
         except Exception as exc:  # reported by _set_fmu_state, which can log
             return {"invalid": f"the serialized FMU state is not readable: {exc}"}
 
-    # --- errors -------------------------------------------------------------------------------
-    def _log_error(self, message):
+    # --- refusals -----------------------------------------------------------------------------
+    def _refuse(self, message, latch=True):
+        """Log ``message`` with status fmi2Error: the call that caused it returns fmi2Error."""
         self.log(message, Fmi2Status.error)
-
-    def _fail(self, message):
-        """Log ``message`` and make every following doStep discard (fmi2Error semantics)."""
-        self._log_error(message)
-        if self._error is None:
+        if latch and self._error is None:
             self._error = message
 
+    def _refuse_step(self, message):
+        self._refuse(message)
+        return False
 
-def _defaults(resources):
-    """Parameter defaults from the calibration file bundled next to this script.
 
-    Read from this FMU's own ``resources/`` and not through ``valve_model``'s default
-    path: the host may hold a ``valve_model`` imported earlier, from another folder (or
-    from an extraction of this FMU that has been deleted since; pythonfmu compiles the
-    slave script afresh for every instance, but its imports come from ``sys.modules``).
-    An exception here would crash the host (pythonfmu 0.7.0), hence the error value.
-    """
-    path = os.path.join(resources or "", "valve_model", "reference_calibration.json")
-    try:
-        key = (path, os.stat(path).st_mtime_ns) if os.path.isfile(path) else None
-        if key not in _DEFAULTS_CACHE:
-            calibration = load_calibration(path) if key else load_calibration()
-            _DEFAULTS_CACHE[key] = (ValveParameters.reference(calibration).as_dict(), None)
-        return _DEFAULTS_CACHE[key]
-    except Exception as exc:
-        return ({name: math.nan for name in PARAMETER_NAMES},
-                f"the reference calibration {path} cannot be read: {exc!r}")
+def _checked_fmu_state(state):
+    """The parts of an FMU state, each checked like an input; ValueError says what is wrong."""
+    if not isinstance(state, dict):
+        raise ValueError(f"not an FMU state ({type(state).__name__})")
+    if "invalid" in state:
+        raise ValueError(state["invalid"])
+    if state.get("version") != _STATE_VERSION or state.get("build") != (__package__ or "source"):
+        raise ValueError(f"not a state of this FMU build (version {state.get('version')!r}, "
+                         f"build {state.get('build')!r})")
+    for key in ("parameters", "inputs", "refused", "start_time", "error", "model"):
+        if key not in state:
+            raise ValueError(f"the state has no {key!r}")
+    missing = [n for n in PARAMETER_NAMES if n not in state["parameters"]] + [
+        n for n in INPUT_NAMES if n not in state["inputs"]]
+    if missing:
+        raise ValueError(f"the state lacks the values of {missing}")
+    params = {name: SPECS[name].check(state["parameters"][name]) for name in PARAMETER_NAMES}
+    inputs = {name: INPUT_SPECS[name].check(state["inputs"][name]) for name in INPUT_NAMES}
+    refused = {str(k): str(v) for k, v in dict(state["refused"]).items() if k in INPUT_NAMES}
+    start_time = float(state["start_time"])
+    if not math.isfinite(start_time):
+        raise ValueError(f"start_time = {start_time!r} s is not finite")
+    error = state["error"]
+    if error is not None and not isinstance(error, str):
+        raise ValueError(f"error = {error!r} is not a message")
+    model = None
+    if state["model"] is not None:
+        model = ValveModel(ValveParameters(**params))
+        model.set_state(state["model"])
+    return params, inputs, refused, start_time, error, model
 
 
 def _as_float(value):

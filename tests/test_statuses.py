@@ -1,0 +1,334 @@
+"""Every row of the status table (``valve_tools.fmi_statuses``, the README) through the
+built FMU: the status of the call that received the value, the message, and what the
+instance can do afterwards. In this process, through fmpy (its logger formats messages
+as printf does, so they read as the FMU meant them); the same through a C host is in
+tests/test_native_host.py.
+"""
+
+import json
+import math
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from valve_model import SEATED, ValveParameters
+from valve_tools import bundle, fmi_statuses
+from valve_tools.fmu_run import FmuInstance
+
+REFERENCE = ValveParameters.reference()
+HIGH_COMMAND = 30e5  # Pa absolute: opens the valve
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def errors(fmu, status="ERROR"):
+    return [text for level, text in fmu.messages if level == status]
+
+
+def in_error_state(fmu):
+    """fmi2DoStep is refused, with the message that says how to lead on."""
+    fmu.messages.clear()
+    assert fmu.do_step(0.0, 1e-3) == "ERROR"
+    return "not allowed in the state 'error'" in errors(fmu)[-1]
+
+
+def recovers_by_reset(fmu):
+    return (fmu.reset() == "OK" and fmu.initialize(p_command=HIGH_COMMAND) == "OK"
+            and fmu.do_step(0.0, 1e-3) == "OK" and fmu.get("x") > 0.0)
+
+
+def serialized(fmu):
+    state = fmu.get_state()
+    try:
+        return fmu.serialize(state)
+    finally:
+        fmu.free_state(state)
+
+
+# --- parameters ---------------------------------------------------------------------------
+@pytest.mark.parametrize("name, value, expected", [
+    ("m", -1.0, "m = -1.0 kg is outside the allowed range [0.001, 10000] kg"),
+    ("h", math.nan, "h = nan s is outside the allowed range [1e-09, 0.01] s"),
+    ("d_orifice", math.inf, "d_orifice = inf m is outside the allowed range"),
+])
+def test_a_bad_parameter_is_an_error_at_set_real(valve_fmu, name, value, expected):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.call("setupExperiment", None, 0.0, None) == "OK"
+        assert fmu.set(**{name: value}) == "ERROR"
+        [message] = errors(fmu)
+        assert expected in message and "it stays" in message
+        assert fmu.get(name) == getattr(REFERENCE, name)  # not taken
+        assert in_error_state(fmu)
+        assert recovers_by_reset(fmu)
+
+
+def test_inconsistent_parameters_are_an_error_at_exit_initialization(valve_fmu):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.call("setupExperiment", None, 0.0, None) == "OK"
+        assert fmu.set(A_stem=0.01) == "OK"  # within its own range
+        assert fmu.call("enterInitializationMode") == "OK"
+        assert fmu.call("exitInitializationMode") == "ERROR"
+        assert "A_stem = 0.01 m2 must be smaller than A_piston" in errors(fmu)[-1]
+        assert in_error_state(fmu)
+        assert recovers_by_reset(fmu)
+
+
+def test_a_fixed_parameter_after_initialization(valve_fmu):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
+        assert fmu.set(m=REFERENCE.m) == "OK"  # its present value: not an error
+        assert fmu.do_step(0.0, 1e-3) == "OK"
+        assert fmu.set(m=5.0) == "ERROR"
+        assert "m is a fixed parameter" in errors(fmu)[-1]
+        assert fmu.get("m") == REFERENCE.m
+        assert in_error_state(fmu)
+
+
+@pytest.mark.parametrize("how", ["output", "c_oil", "unknown Real", "unknown Integer"])
+def test_setting_what_cannot_be_set_is_an_error(valve_fmu, how):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize() == "OK"
+        if how == "output":
+            assert fmu.set(x=0.01) == "ERROR"
+            assert "x is not settable (value 0.01 refused)" in errors(fmu)[-1]
+        elif how == "c_oil":
+            assert fmu.set(c_oil=1.0) == "ERROR"
+        elif how == "unknown Real":
+            assert fmu.call("setReal", [999], [1.0]) == "ERROR"
+            assert "no Real variable with valueReference 999" in errors(fmu)[-1]
+        else:
+            assert fmu.call("setInteger", [0], [1]) == "ERROR"  # vr 0 is the Real m
+            assert "no Integer variable with valueReference 0" in errors(fmu)[-1]
+        assert in_error_state(fmu)
+
+
+def test_a_percent_sign_reaches_the_logger_as_it_was_written(valve_fmu):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize() == "OK"
+        assert fmu.call("setString", [0], ["100% sure %s %n"]) == "ERROR"
+        assert "(value '100% sure %s %n' refused)" in errors(fmu)[-1]
+
+
+# --- inputs and steps ---------------------------------------------------------------------
+@pytest.mark.parametrize("bad", [math.nan, -1.0, math.inf, 2e9])
+def test_a_bad_input_is_discarded_at_set_real_and_the_step_refused(valve_fmu, bad):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
+        assert fmu.do_step(0.0, 1e-3) == "OK"
+        before = serialized(fmu)
+        assert fmu.set(p_command=bad) == "DISCARD"
+        [message] = errors(fmu, "DISCARD")
+        assert f"p_command = {bad!r} Pa is outside the allowed range [0, 1e+09] Pa" in message
+        assert fmu.get("p_command") == HIGH_COMMAND  # not taken
+        assert fmu.set(p_command=HIGH_COMMAND) == "OK"  # the instance goes on
+        assert fmu.do_step(1e-3, 1e-3) == "OK"
+        # without a valid value since the refusal, the step is refused: nothing computed
+        assert fmu.set(p_upstream=bad) == "DISCARD"
+        x = fmu.get("x")
+        assert fmu.do_step(2e-3, 1e-3) == "ERROR"
+        assert "an input was refused and no valid value has been set since" in errors(fmu)[-1]
+        assert fmu.get("x") == x
+        assert in_error_state(fmu)
+        restored = fmu.deserialize(before)  # back to the state after the first step
+        assert fmu.set_state(restored) == "OK"
+        assert fmu.do_step(1e-3, 1e-3) == "OK"
+
+
+@pytest.mark.parametrize("start, step, expected", [
+    (0.5, 1e-3, "but the FMU is at t = 0.001 s"),
+    (1e-3, 0.0, "is not a finite, positive step"),
+    (1e-3, -1e-3, "is not a finite, positive step"),
+    (1e-3, math.nan, "is not a finite, positive step"),
+    (math.inf, 1e-3, "is not a finite, positive step"),
+])
+def test_a_step_that_cannot_be_carried_out_is_an_error(valve_fmu, start, step, expected):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
+        assert fmu.do_step(0.0, 1e-3) == "OK"
+        x = fmu.get("x")
+        assert fmu.do_step(start, step) == "ERROR"
+        assert expected in errors(fmu)[-1]
+        assert fmu.get("x") == x
+        assert fmu.call("getRealStatus", 2) == "ERROR"  # no status queries in the error state
+
+
+def test_a_step_never_discards_and_the_fmu_never_asks_to_terminate(valve_fmu):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
+        assert fmu.do_step(0.0, 0.05) == "OK"
+        from fmpy.fmi2 import fmi2LastSuccessfulTime, fmi2Terminated
+        assert fmu.slave.getRealStatus(fmi2LastSuccessfulTime) == 0.05
+        assert fmu.slave.getBooleanStatus(fmi2Terminated) is False
+
+
+# --- states -------------------------------------------------------------------------------
+def _with_slave_state(data, change):
+    """``data`` with the slave's JSON changed by ``change(dict)`` (header kept)."""
+    payload = json.loads(data[bundle.STATE_HEADER_SIZE:])
+    change(payload)
+    return data[:bundle.STATE_HEADER_SIZE] + json.dumps(payload).encode()
+
+
+@pytest.mark.parametrize("change, expected", [
+    (lambda s: s["model"].update(x=math.nan), "state x = nan m is not finite"),
+    (lambda s: s["model"].update(x=1.0), "state x = 1.0 m is outside [0, x_stroke = 0.03] m"),
+    (lambda s: s["model"].update(direction=7), "state direction = 7 must be -1, 0 or +1"),
+    (lambda s: s["model"].update(t=math.nan), "state t = nan s is not finite"),
+    (lambda s: s["parameters"].update(m=-1.0), "m = -1.0 kg is outside the allowed range"),
+    (lambda s: s["inputs"].update(p_command=math.nan), "p_command = nan Pa is outside"),
+    (lambda s: s.update(version=99), "not a state of this FMU build"),
+])
+def test_a_state_that_cannot_be_restored_is_an_error(valve_fmu, change, expected):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
+        assert fmu.do_step(0.0, 1e-2) == "OK"
+        good = serialized(fmu)
+        assert fmu.do_step(1e-2, 1e-2) == "OK"
+        x = fmu.get("x")
+        bad = fmu.deserialize(_with_slave_state(good, change))  # the header is this FMU's
+        assert fmu.set_state(bad) == "ERROR"
+        assert expected in errors(fmu)[-1] and "the FMU kept its previous state" in errors(fmu)[-1]
+        assert fmu.get("x") == x  # the previous state
+        assert in_error_state(fmu)
+        assert fmu.set_state(fmu.deserialize(good)) == "OK"  # a valid state leads on
+        assert fmu.do_step(1e-2, 1e-2) == "OK" and fmu.get("x") == x
+
+
+@pytest.mark.parametrize("how, expected", [
+    ("other GUID", "belongs to the FMU with GUID \"not-this-one\""),
+    ("not a state", "are not a serialized state of this FMU"),
+    ("unreadable", "the serialized FMU state is not readable"),
+])
+def test_a_serialized_state_of_another_fmu_is_refused(valve_fmu, how, expected):
+    from fmpy.fmi1 import FMICallException
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize() == "OK"
+        good = serialized(fmu)
+        header = len(bundle.STATE_HEADER_TEXT) + 4
+        if how == "other GUID":
+            data = good[:header] + b"not-this-one".ljust(64, b"\0") + good[header + 64:]
+        elif how == "not a state":
+            data = b"{}" * 100
+        else:
+            data = good[:bundle.STATE_HEADER_SIZE] + b"{not json"
+        if how == "unreadable":  # the header is fine: the slave finds out at fmi2SetFMUstate
+            assert fmu.set_state(fmu.deserialize(data)) == "ERROR"
+        else:
+            with pytest.raises(FMICallException):
+                fmu.deserialize(data)
+        assert expected in errors(fmu)[-1]
+        assert in_error_state(fmu)
+
+
+def test_a_state_restores_the_fmi_state_it_was_taken_in(valve_fmu):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.call("setupExperiment", None, 0.0, None) == "OK"
+        early = fmu.get_state()  # instantiated: before initialization
+        assert fmu.call("enterInitializationMode") == "OK"
+        assert fmu.call("exitInitializationMode") == "OK"
+        assert fmu.do_step(0.0, 1e-3) == "OK"
+        assert fmu.set_state(early) == "OK"
+        assert fmu.do_step(1e-3, 1e-3) == "ERROR"  # instantiated again: no step yet
+        assert "not allowed in the state 'instantiated'" in errors(fmu)[-1]
+        fmu.free_state(early)
+
+
+# --- call sequences -----------------------------------------------------------------------
+@pytest.mark.parametrize("sequence, expected", [
+    (["doStep"], "fmi2DoStep is not allowed in the state 'instantiated'"),
+    (["enterInitializationMode"], "call fmi2SetupExperiment first"),
+    (["setupExperiment", "exitInitializationMode"], "fmi2ExitInitializationMode is not allowed"),
+    (["setupExperiment", "enterInitializationMode", "enterInitializationMode"],
+     "fmi2EnterInitializationMode is not allowed in the state 'initialization mode'"),
+    (["setupExperiment", "terminate"], "fmi2Terminate is not allowed in the state"),
+    (["getReal"], "fmi2GetReal is not allowed in the state 'instantiated'"),
+])
+def test_a_call_the_state_machine_does_not_allow_is_an_error(valve_fmu, sequence, expected):
+    arguments = {"doStep": (0.0, 1e-3), "setupExperiment": (None, 0.0, None),
+                 "getReal": ([0],)}
+    with FmuInstance(valve_fmu) as fmu:
+        statuses = [fmu.call(name, *arguments.get(name, ())) for name in sequence]
+        assert statuses[-1] == "ERROR" and set(statuses[:-1]) <= {"OK"}
+        assert expected in errors(fmu)[-1]
+        assert recovers_by_reset(fmu)
+
+
+def test_a_wrong_guid_is_refused_at_instantiate(valve_fmu):
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    md = read_model_description(str(valve_fmu))
+    folder = extract(str(valve_fmu))
+    seen = []
+
+    def logger(_env, _name, status, _category, message):
+        seen.append((status, message.decode()))
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFunctions,
+                           fmi2CallbackFreeMemoryTYPE, fmi2CallbackLoggerTYPE)
+    from fmpy.fmi1 import calloc, free
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    slave = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=folder,
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="wrong")
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        slave.instantiate(callbacks=callbacks)
+    slave.freeLibrary()
+    assert seen and f'does not match this FMU\'s "{md.guid}"' in seen[-1][1]
+
+
+# --- logging ------------------------------------------------------------------------------
+def test_events_are_logged_with_their_times_in_their_category(valve_fmu):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
+        assert fmu.do_step(0.0, 0.3) == "OK"
+        events = [text for level, text in fmu.messages if level == "OK"]
+        assert re.match(r"t = 0 s: left the seat", events[0])
+        assert "oil reached the orifice" in events[1] and "full stroke" in events[2]
+        fmu.messages.clear()  # switched off: no events, errors still reported
+        assert fmu.call("setDebugLogging", False, ["logEvents"]) == "OK"
+        assert fmu.reset() == "OK" and fmu.initialize(p_command=HIGH_COMMAND) == "OK"
+        assert fmu.call("setDebugLogging", False, ["logEvents"]) == "OK"
+        assert fmu.do_step(0.0, 0.3) == "OK" and fmu.messages == []
+        assert fmu.call("setDebugLogging", True, ["logNoSuchThing"]) == "ERROR"
+        assert "unknown log category \"logNoSuchThing\"" in errors(fmu)[-1]
+
+
+# --- the table ----------------------------------------------------------------------------
+def test_the_readme_shows_the_status_table():
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert fmi_statuses.markdown_table() in readme
+
+
+def test_the_fmus_documentation_shows_the_status_table(valve_fmu):
+    import zipfile
+
+    from markupsafe import escape  # as the template escapes
+    page = zipfile.ZipFile(valve_fmu).read("documentation/index.html").decode()
+    for row in fmi_statuses.STATUS_TABLE:
+        assert str(escape(row.situation)) in page and str(escape(row.afterwards)) in page
+
+
+# --- fmpy's command line ------------------------------------------------------------------
+def _fmpy_simulate(fmu, folder, *options):
+    return subprocess.run([sys.executable, "-m", "fmpy", "simulate", str(fmu), "--output-file",
+                           str(folder / "out.csv"), *options], cwd=folder, capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_fmpy_simulate_with_a_bad_start_value_fails_and_says_why(valve_fmu, tmp_path):
+    proc = _fmpy_simulate(valve_fmu, tmp_path, "--start-values", "m", "-1")
+    assert proc.returncode != 0
+    assert "[ERROR] invalid parameter: m = -1.0 kg is outside the allowed range" in proc.stdout
+
+
+def test_fmpy_simulate_with_a_bad_input_fails_and_says_why(valve_fmu, tmp_path):
+    csv = tmp_path / "in.csv"
+    csv.write_text("time,p_command,p_upstream\n0,100000,500000\n0.01,100000,500000\n"
+                   "0.01,nan,500000\n0.02,nan,500000\n", encoding="utf-8")
+    proc = _fmpy_simulate(valve_fmu, tmp_path, "--input-file", str(csv), "--output-interval",
+                          "1e-3", "--stop-time", "0.02")
+    assert proc.returncode != 0
+    assert "[DISCARD] input refused: p_command = nan Pa is outside the allowed range" in proc.stdout
