@@ -1,17 +1,12 @@
 """The built FMU: description, bundling, agreement with the plain model, errors, state.
 
-The FMU is built once per session (``conftest.valve_fmu``). Which model code a test runs
-depends on the process the FMU runs in, because Python caches modules by name:
-
-- In a fresh process (``fresh_process=True``, ``run_fresh``, the ``fmpy`` command line) the
-  FMU imports everything from its own ``resources/``: the bundled ``valve_model`` runs. The
-  provenance tests and the equality of the bundled model with the plain model are these.
-- In this pytest process (``FmuInstance``, ``fmu_run.simulate`` without ``fresh_process``)
-  ``valve_model`` is already imported from ``fmu_src/`` (conftest's path, the imports
-  below), so the FMU's adapter (``resources/poppet_valve.py``) and binary drive *that*
-  copy. These tests exercise the adapter and the FMI behaviour in-process: inputs, step
-  sizes, statuses and messages, state, reset (see
-  ``test_in_process_runs_use_this_process_valve_model``).
+The FMU is built once per session (``conftest.valve_fmu``). Its model and adapter live in a
+package named after the build (``valve_tools.bundle``), so even in this pytest process,
+which imported ``valve_model`` from ``fmu_src/``, an FMU instance runs the copy bundled in
+the FMU's ``resources/`` (``test_in_process_runs_use_the_bundled_model``). Tests that need a
+process that has loaded nothing else run in a fresh process (``fresh_process=True``,
+``run_fresh``, the ``fmpy`` command line). The statuses of refused values and calls are in
+``tests/test_statuses.py``, native hosts in ``tests/test_native_host.py``.
 """
 
 import csv
@@ -31,7 +26,7 @@ import pytest
 from valve_model import (AIR_PHASE, FULL_STROKE, FULLY_OPEN, INPUT_SPECS, LEFT_SEAT, OIL_PHASE,
                          OIL_REACHED, SEATED, SPECS, FirstOrderRise, ValveParameters,
                          load_calibration)
-from valve_tools import fmu_run, plain
+from valve_tools import bundle, fmu_run, plain
 from valve_tools.fmu_run import FmuInstance, FmuRunError
 
 REFERENCE = ValveParameters.reference()
@@ -66,9 +61,10 @@ def assert_same_run(fmu_traj, plain_traj, rel=1e-12, abs_=1e-15):
 
 
 def state_json(fmu):
+    """The slave's state (a dict), read through fmi2SerializeFMUstate."""
     state = fmu.get_state()
     try:
-        return json.loads(fmu.serialize(state))
+        return bundle.split_state(fmu.serialize(state))[2]
     finally:
         fmu.free_state(state)
 
@@ -115,13 +111,19 @@ def test_description_has_units_bounds_and_exact_defaults(valve_fmu):
 
 
 def test_bundle_holds_model_package_without_caches(valve_fmu):
+    from valve_tools.build import bundle_package
     names = zipfile.ZipFile(valve_fmu).namelist()
-    for required in ("resources/poppet_valve.py", "resources/valve_model/__init__.py",
-                     "resources/valve_model/motion.py",
-                     "resources/valve_model/reference_calibration.json",
-                     "binaries/linux64/PoppetValve.so"):
+    package = bundle.package_of(valve_fmu)
+    assert package == bundle_package()  # named after the sources in fmu_src/
+    for required in (f"resources/{package}/poppet_valve.py", f"resources/{package}/__init__.py",
+                     f"resources/{package}/valve_model/motion.py",
+                     f"resources/{package}/valve_model/reference_calibration.json",
+                     f"resources/{package}_slave.py", "binaries/linux64/PoppetValve.so",
+                     "binaries/linux64/pythonfmu-export.so", "documentation/index.html"):
         assert required in names
     assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
+    slave = zipfile.ZipFile(valve_fmu).read(f"resources/{package}_slave.py").decode()
+    assert f"from {package}.poppet_valve import PoppetValve" in slave
 
 
 def fmpy_cli_simulate(fmu, folder, *options):
@@ -167,11 +169,11 @@ def test_fresh_process_run_uses_bundled_modules_and_matches_plain_model(valve_fm
                             start_values={"d_orifice": 4e-3}, fresh_process=True)
     assert traj.extra["preloaded"] == []
     modules = traj.extra["modules"]
-    slave = Path(modules["poppet_valve"])
-    package = Path(modules["valve_model"])
-    assert slave.name == "poppet_valve.py" and slave.parent.name == "resources"
-    assert package.name == "__init__.py" and package.parent.name == "valve_model"
-    assert package.parent.parent == slave.parent  # the same extracted resources/ folder
+    adapter = Path(modules["poppet_valve"])
+    model = Path(modules["valve_model"])
+    assert adapter.name == "poppet_valve.py" and adapter.parent.parent.name == "resources"
+    assert model.name == "__init__.py" and model.parent.name == "valve_model"
+    assert model.parent.parent == adapter.parent  # the same extracted bundle package
     reference, _ = plain.run_sampled(REFERENCE.with_changes(d_orifice=4e-3), rise, 5e5,
                                      stop, 1e-4)
     assert_same_run(traj, reference)
@@ -227,75 +229,10 @@ def test_fmu_time_is_exactly_the_requested_end_time(valve_fmu):
             assert fmu.do_step(t, step) == "OK"
             t = t + step
             assert state_json(fmu)["model"]["t"] == t
-        assert fmu.messages == []
+        assert [m for m in fmu.messages if m[0] != "OK"] == []  # OK: events only
 
 
-# --- errors (in this process: the adapter's checks, statuses and messages) -----------------
-@pytest.mark.parametrize("changes, expected", [
-    ({"m": -1.0}, "m = -1.0 kg is outside the allowed range [0.001, 10000] kg"),
-    ({"h": math.nan}, "h = nan s is outside the allowed range [1e-09, 0.01] s"),
-    ({"A_stem": 0.01}, "A_stem = 0.01 m2 must be smaller than A_piston"),
-])
-def test_invalid_parameter_is_reported_and_discards(valve_fmu, changes, expected):
-    with pytest.raises(FmuRunError) as info:
-        fmu_run.simulate(valve_fmu, HIGH_COMMAND, stop_time=0.01, output_interval=1e-3,
-                         start_values=changes)
-    assert expected in str(info.value)
-    assert any(status == "ERROR" and expected in text for status, text in info.value.messages)
-    with FmuInstance(valve_fmu) as fmu:  # the statuses and messages, call by call
-        assert fmu.initialize(**changes) == "OK"
-        for _ in range(2):  # refused, and refused again: no crash, and no step taken
-            fmu.messages.clear()
-            assert fmu.do_step(0.0, 1e-3) == "DISCARD" and fmu.terminated()
-            [(status, text)] = fmu.messages
-            assert status == "ERROR" and text.startswith("doStep at t = 0.0 s refused")
-            assert expected in text  # the quantity, its value and what it violates
-            assert fmu.get("x", "v", "phase") == (0.0, 0.0, SEATED)  # outputs unchanged
-        assert fmu.reset() == "OK" and fmu.initialize() == "OK"  # reset: the defaults
-        assert fmu.do_step(0.0, 1e-3) == "OK"
-
-
-def test_nan_input_discards_and_leaves_the_state_unchanged(valve_fmu):
-    with FmuInstance(valve_fmu) as fmu:
-        fmu.initialize(p_command=HIGH_COMMAND)
-        assert fmu.do_step(0.0, 1e-3) == "OK"
-        before = state_json(fmu)
-        for bad in (math.nan, -1.0, math.inf):
-            fmu.messages.clear()
-            fmu.set(p_command=bad)
-            assert fmu.do_step(1e-3, 1e-3) == "DISCARD"
-            assert state_json(fmu)["model"] == before["model"]
-            [(status, text)] = fmu.messages
-            assert status == "ERROR" and f"p_command = {bad!r} Pa" in text
-            assert "[0, 1e+09] Pa" in text
-        fmu.set(p_command=HIGH_COMMAND)  # a valid input: the step is repeated
-        assert fmu.do_step(1e-3, 1e-3) == "OK"
-        x, v = fmu.get("x", "v")
-    reference, _ = plain.run_sampled(REFERENCE, HIGH_COMMAND, 5e5, 2e-3, 1e-3)
-    assert (x, v) == (reference.x[-1], reference.v[-1])
-
-
-def test_nan_input_through_simulate_raises(valve_fmu):
-    def command(t):
-        return math.nan if t > 0.005 else HIGH_COMMAND
-    with pytest.raises(FmuRunError, match="stopped at t = 0.006 s") as info:
-        fmu_run.simulate(valve_fmu, command, stop_time=0.01, output_interval=1e-3)
-    assert "p_command = nan Pa is outside the allowed range" in str(info.value)
-
-
-def test_misuse_is_reported(valve_fmu):
-    with FmuInstance(valve_fmu) as fmu:
-        fmu.initialize(p_command=HIGH_COMMAND)
-        assert fmu.do_step(0.5, 1e-3) == "DISCARD"  # not the FMU's time
-        assert "the FMU is at t = 0.0 s" in fmu.messages[-1][1]
-        assert fmu.do_step(0.0, 1e-3) == "OK"
-        fmu.set(m=5.0)  # fixed parameter after initialization
-        assert fmu.get("m") == REFERENCE.m
-        assert "m is a fixed parameter" in fmu.messages[-1][1]
-        assert fmu.do_step(1e-3, 1e-3) == "DISCARD"
-
-
-# --- FMU state (in this process) ------------------------------------------------------------
+# --- FMU state ---------------------------------------------------------------------------------------
 def _continue(fmu, t, steps, step, command):
     rows = []
     for _ in range(steps):
@@ -327,7 +264,7 @@ def test_fmu_state_round_trip_reproduces_the_continuation(valve_fmu):
         assert other.set_state(restored) == "OK"
         assert other.get("d_orifice") == 3e-3
         assert _continue(other, t1, n2, step, rise) == first
-        assert other.messages == []
+        assert [m for m in other.messages if m[0] != "OK"] == []
 
 
 def test_reset_gives_the_default_state(valve_fmu):
@@ -335,8 +272,10 @@ def test_reset_gives_the_default_state(valve_fmu):
         fmu.initialize(p_command=HIGH_COMMAND, x_air=0.02)
         first = _continue(fmu, 0.0, 20, 1e-3, lambda t: HIGH_COMMAND)
         assert fmu.reset() == "OK"
+        assert fmu.initialize() == "OK"  # values can be read from initialization on
         assert fmu.get("x", "v", "phase", "p_command") == (0.0, 0.0, SEATED, REFERENCE.p_ambient)
         assert all(fmu.get(name) == value for name, value in REFERENCE.as_dict().items())
+        assert fmu.reset() == "OK"
         fmu.initialize(p_command=HIGH_COMMAND, x_air=0.02)
         assert _continue(fmu, 0.0, 20, 1e-3, lambda t: HIGH_COMMAND) == first
 
@@ -357,20 +296,18 @@ def run_fresh(code, timeout=120):
                           capture_output=True, text=True, timeout=timeout)
 
 
-def test_in_process_runs_use_this_process_valve_model(valve_fmu):
-    # what the module docstring says of the in-process tests: the bundled adapter drives
-    # the valve_model this process imported from fmu_src/, not the FMU's copy
+def test_in_process_runs_use_the_bundled_model(valve_fmu):
+    # this process imported valve_model from fmu_src/ (conftest, the imports above); the
+    # FMU's copies have the module names of its build, so its instances run those
     import valve_model
     with FmuInstance(valve_fmu) as fmu:
         assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
         assert fmu.do_step(0.0, 1e-3) == "OK"
-        origins = fmu_run.module_origins()
-    root = Path(__file__).resolve().parents[1]
-    model = Path(origins["valve_model"])
-    assert model.resolve() == Path(valve_model.__file__).resolve()
-    assert "resources" not in model.parts  # not an FMU's copy
-    adapter = Path(origins["poppet_valve"])  # an extraction's resources/ (the first one)
-    assert adapter.parent.name == "resources" and not adapter.resolve().is_relative_to(root)
+        origins, package = fmu_run.module_origins(fmu.package), fmu.package
+    # an extraction of this build (the first one in this process: it keeps the modules)
+    assert Path(origins["valve_model"]).parts[-4:-2] == ("resources", package)
+    assert Path(origins["poppet_valve"]).parts[-3:-1] == ("resources", package)
+    assert Path(valve_model.__file__).resolve().is_relative_to(Path(__file__).parents[1])
 
 
 def test_importing_fmu_run_does_not_import_valve_model():
@@ -381,13 +318,16 @@ def test_importing_fmu_run_does_not_import_valve_model():
 
 def test_repeated_loads_in_one_fresh_process(valve_fmu):
     # fmpy extracts the FMU for every run and deletes the folder afterwards, while the
-    # process keeps the first extraction's valve_model cached: this used to crash the host
+    # process keeps the first extraction's modules: the later runs use them (the same
+    # build), and nothing reads the deleted folder
     code = ("from fmpy import simulate_fmu\n"
+            "from valve_tools import bundle\n"
+            f"package = bundle.package_of({str(valve_fmu)!r})\n"
             "for _ in range(3):\n"
             f"    r = simulate_fmu({str(valve_fmu)!r}, stop_time=0.02, output_interval=1e-3,\n"
             "                     start_values={'p_command': 3e6})\n"
-            "print(float(r['x'][-1]) > 0.0, sys.modules['valve_model'].__file__)")
+            "print(float(r['x'][-1]) > 0.0, sys.modules[package + '.valve_model'].__file__)")
     proc = run_fresh(code)
     assert proc.returncode == 0, proc.stderr[-2000:]
     ok, origin = proc.stdout.split()
-    assert ok == "True" and Path(origin).parent.parent.name == "resources"
+    assert ok == "True" and Path(origin).parts[-4] == "resources"

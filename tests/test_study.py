@@ -79,12 +79,17 @@ def test_cases_follow_the_conventions(reference):
                                study.Variation("x_c", (-0.1,))])
 
 
-def test_this_process_cannot_run_a_study_in_process(valve_fmu, command_csv):
-    # this process imported valve_model from fmu_src/ (conftest, metrics): the FMU would
-    # run that copy, so an in-process study refuses instead of silently using it
-    with pytest.raises(study.ProvenanceError, match="before the FMU was loaded"):
-        study.run_study(valve_fmu, [], command_csv=command_csv, output_interval=STEP,
-                        scheduler="serial", progress=False)
+def test_a_study_in_this_process_runs_the_bundled_model(valve_fmu, command_csv):
+    # this process imported valve_model from fmu_src/ (conftest, metrics); the FMU's model
+    # has a module name of its own build, so a serial study here still runs the FMU's copy
+    import valve_model
+    result = study.run_study(valve_fmu, [], command_csv=command_csv, output_interval=STEP,
+                             stop_time=STOP, scheduler="serial", progress=False)
+    [baseline] = result.results
+    assert baseline.status == "ok" and baseline.figures["duration"] > 0.0
+    origin = Path(baseline.model_origin)
+    assert "resources" in origin.parts and not origin.resolve().is_relative_to(ROOT)
+    assert origin.resolve() != Path(valve_model.__file__).resolve()
 
 
 def test_distributed_study_equals_serial_runs_and_reports_a_failure(valve_fmu, command_csv,

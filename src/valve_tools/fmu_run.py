@@ -1,11 +1,10 @@
 """Run the built valve FMU through fmpy.
 
 ``simulate`` runs it in this process and returns a ``metrics.Trajectory``.
-``simulate_in_fresh_process`` runs it in a new Python process that has imported neither
-``valve_model`` nor the slave module before the FMU is loaded, and reports where those
-modules were imported from (``module_origins``): a host process caches modules by name,
-so in a process that already imported ``valve_model`` the FMU silently uses that copy
-instead of the one bundled in its ``resources/``.
+``simulate_in_fresh_process`` runs it in a new Python process, which has imported nothing
+of the FMU before it is loaded, and reports where the FMU's modules were imported from
+(``module_origins``): the FMU's model and adapter live in a package named after its build
+(``valve_tools.bundle``), and the check is that they came from the FMU's ``resources/``.
 
 Importing this module imports numpy only (fmpy inside the functions; never
 ``valve_model`` or ``valve_tools.metrics`` before an FMU has been loaded), so that it can
@@ -28,11 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
+from . import bundle
+
 SRC_DIR = Path(__file__).resolve().parents[1]
 #: The reference command-pressure history written by valve-calibrate (absolute Pa).
 REFERENCE_CSV = SRC_DIR.parent / "examples" / "reference_command_pressure.csv"
 OUTPUTS = ("x", "v", "phase", "opening", "x_max")
-PROVENANCE_MODULES = ("valve_model", "poppet_valve", "pythonfmu")
+PROVENANCE_MODULES = ("valve_model", "poppet_valve", "pythonfmu")  # logical names
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
 
@@ -238,6 +239,7 @@ class FmuInstance:
     def __init__(self, fmu_path, instance_name="valve"):
         from fmpy import extract, read_model_description
         self.path = Path(fmu_path)
+        self.package = bundle.package_of(fmu_path)
         self.description = read_model_description(str(fmu_path))
         self.variables = {v.name: v for v in self.description.modelVariables}
         self.messages = []
@@ -258,6 +260,9 @@ class FmuInstance:
         self._callbacks.logger = fmi2CallbackLoggerTYPE(logger)
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        from ctypes import byref
+        from fmpy.logging import addLoggerProxy
+        addLoggerProxy(byref(self._callbacks))  # formats messages as printf does, like fmpy
         md = self.description
         self._slave = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir,
                                 modelIdentifier=md.coSimulation.modelIdentifier,
@@ -292,6 +297,10 @@ class FmuInstance:
         except FMICallException as exc:
             return _STATUS[exc.status]
         return "OK"
+
+    def call(self, name, *args):
+        """Call the FMU2Slave method ``name`` (e.g. "setReal"); the FMI status name."""
+        return self._call(getattr(self._slave, name), *args)
 
     def set(self, **values):
         """Set variables by name (Real or Integer); returns the FMI status name."""
@@ -347,15 +356,17 @@ class FmuInstance:
 
 
 # --- provenance and the fresh process -----------------------------------------------------
-def module_origins(names=PROVENANCE_MODULES):
-    """Where the modules ``names`` were imported from in this process (None: not imported).
+def module_origins(package, names=PROVENANCE_MODULES):
+    """Where the FMU's modules were imported from in this process (None: not imported).
 
-    Call it after the FMU has been instantiated: the slave imports ``valve_model`` and
-    ``poppet_valve`` then.
+    ``package`` is the FMU's bundle package (``bundle.package_of``); ``names`` are logical
+    names: ``valve_model`` and ``poppet_valve`` stand for the FMU's copies of them. Call it
+    after the FMU has been instantiated: the slave imports them then.
     """
+    actual = dict(bundle.module_names(package), pythonfmu="pythonfmu")
     origins = {}
     for name in names:
-        module = sys.modules.get(name)
+        module = sys.modules.get(actual[name])
         origins[name] = None if module is None else getattr(module, "__file__", None)
     return origins
 
@@ -374,7 +385,9 @@ def _table_from_json(data):
 def _fresh_main(request_json):
     """Entry point of the fresh process: run the FMU, print a JSON report on stdout."""
     request = json.loads(request_json)
-    preloaded = [name for name in PROVENANCE_MODULES if name in sys.modules]
+    package = bundle.package_of(request["fmu"])
+    preloaded = [name for name, module in bundle.module_names(package).items()
+                 if module in sys.modules]
     report = {"preloaded": preloaded}
     try:
         start_values = {k: (tuple(v) if isinstance(v, list) else v)
@@ -386,15 +399,9 @@ def _fresh_main(request_json):
         report.update(messages=messages, wall_time=wall, error=None)
     except FmuRunError as exc:
         report.update(error=str(exc), messages=exc.messages)
-    report["modules"] = module_origins()
+    report["modules"] = module_origins(package)
     sys.stdout.write(json.dumps(report))
     sys.stdout.flush()
-    # Leave without the interpreter's and the C library's exit handlers: pythonfmu 0.7.0's
-    # binary has a destructor (finalizePythonInterpreter) that reads an object its own
-    # static destructor freed just before (valgrind: "Invalid read ... free'd in
-    # __run_exit_handlers"), which aborts about every other process at exit with
-    # "corrupted double-linked list", after all the work is done.
-    os._exit(0)
 
 
 _FRESH_SCRIPT = (

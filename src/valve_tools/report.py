@@ -33,13 +33,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import validate
+from . import bundle, validate
 from .fmu_run import simulate
 from .metrics import OIL_PHASE, FULLY_OPEN, measure_opening
 from .reference import ALL_FIGURES, CASES, TABLE_1, TABLE_2, TABLE_4
 
 REPO = Path(__file__).resolve().parents[2]
-CALIBRATION_MEMBER = "resources/valve_model/reference_calibration.json"
 TABLE_1_KEYS = tuple(fig.key for fig in TABLE_1)
 TABLE_2_KEYS = tuple(fig.key for fig in TABLE_2)
 TABLE_4_KEYS = tuple(fig.key for fig in TABLE_4)
@@ -353,10 +352,10 @@ def fmu_provenance(fmu):
     import fmpy
     md = read_model_description(str(fmu))
     data = Path(fmu).read_bytes()
+    member = bundle.member(bundle.package_of(fmu), *bundle.CALIBRATION)
     with zipfile.ZipFile(fmu) as archive:
         names = set(archive.namelist())
-        bundled = (json.loads(archive.read(CALIBRATION_MEMBER))
-                   if CALIBRATION_MEMBER in names else None)
+        bundled = json.loads(archive.read(member)) if member in names else None
     return {"path": str(Path(fmu).resolve()), "sha256": hashlib.sha256(data).hexdigest(),
             "bytes": len(data), "guid": md.guid, "model_name": md.modelName,
             "generation_tool": md.generationTool, "fmpy": fmpy.__version__,
@@ -592,7 +591,7 @@ def build_report(fmu, output, command_csv=None, quick=False, log=_log):
     prov = fmu_provenance(fmu)
     bundled = prov["bundled_calibration"]
     if bundled is None:
-        raise ValueError(f"{fmu}: no {CALIBRATION_MEMBER} in the FMU")
+        raise ValueError(f"{fmu}: the FMU holds no {'/'.join(bundle.CALIBRATION)}")
     curve = command_curve(bundled)
 
     # the command-pressure CSV: the repository's example, else the bundled curve written here
@@ -693,7 +692,7 @@ def compose(ctx):
     doc = Document("Validation report: the poppet-valve FMU against the paper")
     origins = runs["4mm"].extra.get("modules", {}) or {}
     vm_origin = origins.get("valve_model") or "unknown"
-    bundled_ok = "/resources/valve_model/" in vm_origin.replace("\\", "/") and not runs[
+    bundled_ok = Path(vm_origin).parts[-4:-3] == ("resources",) and not runs[
         "4mm"].extra.get("preloaded")
     now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     doc.para(f"Generated {now} by `valve-report` ({s.mode} mode, {ctx['elapsed']:.0f} s)"

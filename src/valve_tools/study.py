@@ -68,14 +68,12 @@ remote workers need the packages (numpy, fmpy, distributed, this package), not t
 Each worker process loads the FMU once per FMU content (a cache keyed by its SHA-256):
 a copy in the worker's local directory, extracted and instantiated once
 (``fmu_run.FmuInstance``), and ``fmi2Reset`` between cases; ``simulate_fmu`` gets the
-instance, its model description and the extracted folder. Python caches modules by name
-(see fmu_run), so a process that imported ``valve_model`` before the FMU runs that copy
-instead of the bundled one: the loader checks that ``valve_model`` comes from the FMU's
-extraction and otherwise stops the study (``ProvenanceError``). Nothing in this module
-imports ``valve_model`` before the FMU is loaded; scripts that start a local cluster need
-the ``if __name__ == "__main__":`` guard (the workers re-import the main module) and
-must not import ``valve_model`` at their top level. A worker that has loaded one FMU
-cannot load a different build (restart the workers: ``client.restart()``).
+instance, its model description and the extracted folder. The FMU's model runs under a
+module name of its own build (``valve_tools.bundle``), so a process may have imported
+``valve_model`` from the source tree or another FMU build; the loader still checks that the
+model came from the FMU's extraction and otherwise stops the study (``ProvenanceError``).
+Scripts that start a local cluster need the ``if __name__ == "__main__":`` guard (the
+workers re-import the main module).
 
 A case that fails (the FMU refuses a parameter: it logs an error and discards the step,
 see ``fmu_run.FmuRunError``; or a worker dies) gets status "error" with its parameters and
@@ -383,23 +381,16 @@ class _LoadedFmu:
     def __init__(self, path, digest):
         self.digest = digest
         self.lock = threading.Lock()  # a worker with several threads runs one case at a time
-        preloaded = sys.modules.get("valve_model")
         self.instance = FmuInstance(path, instance_name=f"study-{os.getpid()}")
         self.instance.__enter__()
         atexit.register(self.instance.__exit__, None, None, None)
         self.unzipdir = self.instance.unzipdir
-        origins = module_origins()
-        self.model_origin = origins.get("valve_model")
-        root = os.path.realpath(self.unzipdir) + os.sep
-        if not (self.model_origin and os.path.realpath(self.model_origin).startswith(root)):
+        self.model_origin = module_origins(self.instance.package).get("valve_model")
+        if not (self.model_origin and Path(self.model_origin).parts[-4:-2] == (
+                "resources", self.instance.package)):
             self.instance.__exit__(None, None, None)
-            why = ("valve_model was imported in this process before the FMU was loaded"
-                   if preloaded is not None else "valve_model was not loaded from the FMU")
-            raise ProvenanceError(
-                f"{why}: the FMU would run {self.model_origin} instead of its bundled copy in "
-                f"{self.unzipdir} (modules are cached by name). Run studies in processes that "
-                f"have not imported valve_model (workers of a fresh cluster; for a second FMU "
-                f"build, restart the workers)")
+            raise ProvenanceError(f"the FMU's model was loaded from {self.model_origin}, not "
+                                  f"from an extraction of the FMU")
         self.x_max_vr = self.instance.variables["x_max"].valueReference
         self.used = False
         self.worker = f"{os.uname().nodename}:{os.getpid()}"
