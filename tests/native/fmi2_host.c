@@ -1,0 +1,233 @@
+/*
+ * A scripted FMI 2.0 co-simulation host in C, for the tests: it loads an FMU's binary the
+ * way a native simulator does (dlopen, no Python of its own, no LD_PRELOAD) and runs the
+ * commands it reads from stdin, one per line, printing one line per command:
+ *
+ *   instantiate NAME GUID URI LOGGING [TYPE]     -> "instantiate ok" | "instantiate NULL"
+ *   setup START [STOP]  enter  exit  terminate  reset  free
+ *   set_real VR VALUE   set_string VR TEXT...   get_real VR...   get_integer VR...
+ *   step T H            debug_logging ON [CATEGORY...]
+ *   get_state  set_state  free_state  serialize FILE  deserialize FILE
+ *   status_terminated  status_last_time  python_info  rss  null_calls  echo TEXT...
+ *
+ * Every FMI call prints "<command> <status>" (OK, WARNING, DISCARD, ERROR, FATAL) and the
+ * values it got. The logger formats the message with vprintf, as FMI 2.0 loggers do (the
+ * message is a format string), and prints "LOG <status> <category> <text>".
+ * The host exits with 0 at the end of its input, without freeing what it was not told to.
+ */
+
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+static const char *STATUS[] = {"OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"};
+
+static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
+                   fmi2String category, fmi2String message, ...) {
+    (void)env;
+    (void)instance;
+    va_list args;
+    va_start(args, message);
+    printf("LOG %s %s ", status <= fmi2Pending ? STATUS[status] : "?", category ? category : "-");
+    vprintf(message, args); /* a '%' the FMU did not escape would read garbage here */
+    printf("\n");
+    va_end(args);
+    fflush(stdout);
+}
+
+static void *lib;
+#define F(name) ((name##TYPE *)symbol(#name))
+static void *symbol(const char *name) {
+    void *s = dlsym(lib, name);
+    if (!s) {
+        printf("missing %s\n", name);
+        exit(3);
+    }
+    return s;
+}
+
+static void report(const char *command, fmi2Status s) {
+    printf("%s %s\n", command, s <= fmi2Pending ? STATUS[s] : "?");
+}
+
+static long rss_kb(void) {
+    FILE *f = fopen("/proc/self/status", "r");
+    char line[256];
+    long kb = -1;
+    while (f && fgets(line, sizeof line, f))
+        if (sscanf(line, "VmRSS: %ld", &kb) == 1) break;
+    if (f) fclose(f);
+    return kb;
+}
+
+static void python_info(void) {
+    const char *(*version)(void) = (const char *(*)(void))dlsym(RTLD_DEFAULT, "Py_GetVersion");
+    int (*ensure)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+    void (*release)(int) = (void (*)(int))dlsym(RTLD_DEFAULT, "PyGILState_Release");
+    int (*run)(const char *) = (int (*)(const char *))dlsym(RTLD_DEFAULT, "PyRun_SimpleString");
+    if (!version || !ensure || !release || !run) {
+        printf("python_info none\n");
+        return;
+    }
+    fflush(stdout);
+    int gil = ensure();
+    run("import os, sys; print('python_info', sys.version.split()[0], sys.prefix, "
+        "os.__file__, flush=True)");
+    release(gil);
+}
+
+int main(int argc, char **argv) {
+    if (argc != 2) {
+        fprintf(stderr, "usage: %s FMU_BINARY.so < script\n", argv[0]);
+        return 2;
+    }
+    lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
+    if (!lib) {
+        printf("dlopen failed: %s\n", dlerror());
+        return 1;
+    }
+    fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+    fmi2Component c = NULL;
+    fmi2FMUstate state = NULL;
+    char line[1 << 16];
+    setvbuf(stdout, NULL, _IOLBF, 0);
+    while (fgets(line, sizeof line, stdin)) {
+        line[strcspn(line, "\n")] = '\0';
+        char command[64] = "";
+        int used = 0;
+        if (sscanf(line, "%63s %n", command, &used) < 1) continue;
+        char *rest = line + used;
+        if (!strcmp(command, "instantiate")) {
+            char name[256], guid[256], uri[8192];
+            int logging = 0, type = fmi2CoSimulation;
+            if (sscanf(rest, "%255s %255s %8191s %d %d", name, guid, uri, &logging, &type) < 4) {
+                printf("bad instantiate\n");
+                continue;
+            }
+            c = F(fmi2Instantiate)(name, (fmi2Type)type, strcmp(guid, "NULL") ? guid : NULL,
+                                   strcmp(uri, "NULL") ? uri : NULL, &callbacks, fmi2False,
+                                   logging);
+            printf("instantiate %s\n", c ? "ok" : "NULL");
+        } else if (!strcmp(command, "setup")) {
+            double start = 0.0, stop = 0.0;
+            int n = sscanf(rest, "%lf %lf", &start, &stop);
+            report(command, F(fmi2SetupExperiment)(c, fmi2False, 0.0, start, n == 2, stop));
+        } else if (!strcmp(command, "enter")) {
+            report(command, F(fmi2EnterInitializationMode)(c));
+        } else if (!strcmp(command, "exit")) {
+            report(command, F(fmi2ExitInitializationMode)(c));
+        } else if (!strcmp(command, "terminate")) {
+            report(command, F(fmi2Terminate)(c));
+        } else if (!strcmp(command, "reset")) {
+            report(command, F(fmi2Reset)(c));
+        } else if (!strcmp(command, "free")) {
+            F(fmi2FreeInstance)(c);
+            c = NULL;
+            printf("free done\n");
+        } else if (!strcmp(command, "set_real")) {
+            unsigned vr;
+            char text[64];
+            sscanf(rest, "%u %63s", &vr, text);
+            fmi2Real value = strtod(text, NULL);
+            report(command, F(fmi2SetReal)(c, &vr, 1, &value));
+        } else if (!strcmp(command, "set_string")) {
+            unsigned vr;
+            int skip = 0;
+            sscanf(rest, "%u %n", &vr, &skip);
+            fmi2String value = rest + skip;
+            report(command, F(fmi2SetString)(c, &vr, 1, &value));
+        } else if (!strcmp(command, "get_real") || !strcmp(command, "get_integer")) {
+            fmi2ValueReference vrs[64];
+            size_t n = 0;
+            int step = 0;
+            while (n < 64 && sscanf(rest, "%u %n", &vrs[n], &step) == 1) {
+                rest += step;
+                n++;
+            }
+            if (!strcmp(command, "get_real")) {
+                fmi2Real values[64];
+                fmi2Status s = F(fmi2GetReal)(c, vrs, n, values);
+                printf("get_real %s", STATUS[s]);
+                for (size_t i = 0; i < n; i++) printf(" %.17g", values[i]);
+            } else {
+                fmi2Integer values[64];
+                fmi2Status s = F(fmi2GetInteger)(c, vrs, n, values);
+                printf("get_integer %s", STATUS[s]);
+                for (size_t i = 0; i < n; i++) printf(" %d", values[i]);
+            }
+            printf("\n");
+        } else if (!strcmp(command, "step")) {
+            double t = 0.0, h = 0.0;
+            sscanf(rest, "%lf %lf", &t, &h);
+            report(command, F(fmi2DoStep)(c, t, h, fmi2False));
+        } else if (!strcmp(command, "debug_logging")) {
+            int on = 0, step = 0;
+            sscanf(rest, "%d %n", &on, &step);
+            rest += step;
+            char names[8][64];
+            fmi2String categories[8];
+            size_t n = 0;
+            while (n < 8 && sscanf(rest, "%63s %n", names[n], &step) == 1) {
+                categories[n] = names[n];
+                rest += step;
+                n++;
+            }
+            report(command, F(fmi2SetDebugLogging)(c, on, n, categories));
+        } else if (!strcmp(command, "get_state")) {
+            report(command, F(fmi2GetFMUstate)(c, &state));
+        } else if (!strcmp(command, "set_state")) {
+            report(command, F(fmi2SetFMUstate)(c, state));
+        } else if (!strcmp(command, "free_state")) {
+            report(command, F(fmi2FreeFMUstate)(c, &state));
+        } else if (!strcmp(command, "serialize")) {
+            size_t size = 0;
+            fmi2Status s = F(fmi2SerializedFMUstateSize)(c, state, &size);
+            char *bytes = malloc(size ? size : 1);
+            if (s == fmi2OK) s = F(fmi2SerializeFMUstate)(c, state, bytes, size);
+            FILE *out = fopen(rest, "wb");
+            if (out) {
+                fwrite(bytes, 1, size, out);
+                fclose(out);
+            }
+            free(bytes);
+            report(command, s);
+        } else if (!strcmp(command, "deserialize")) {
+            FILE *in = fopen(rest, "rb");
+            char *bytes = malloc(1 << 20);
+            size_t size = in ? fread(bytes, 1, 1 << 20, in) : 0;
+            if (in) fclose(in);
+            report(command, F(fmi2DeSerializeFMUstate)(c, bytes, size, &state));
+            free(bytes);
+        } else if (!strcmp(command, "status_terminated")) {
+            fmi2Boolean value = -1;
+            fmi2Status s = F(fmi2GetBooleanStatus)(c, fmi2Terminated, &value);
+            printf("status_terminated %s %d\n", STATUS[s], value);
+        } else if (!strcmp(command, "status_last_time")) {
+            fmi2Real value = -1.0;
+            fmi2Status s = F(fmi2GetRealStatus)(c, fmi2LastSuccessfulTime, &value);
+            printf("status_last_time %s %.17g\n", STATUS[s], value);
+        } else if (!strcmp(command, "python_info")) {
+            python_info();
+        } else if (!strcmp(command, "rss")) {
+            printf("rss %ld\n", rss_kb());
+        } else if (!strcmp(command, "null_calls")) {
+            fmi2ValueReference vr = 0;
+            fmi2Real value = 0.0;
+            fmi2Status a = F(fmi2DoStep)(NULL, 0.0, 1e-3, fmi2False);
+            fmi2Status b = F(fmi2SetReal)(NULL, &vr, 1, &value);
+            fmi2Status d = F(fmi2GetReal)(c, NULL, 1, &value);
+            F(fmi2FreeInstance)(NULL);
+            printf("null_calls %s %s %s\n", STATUS[a], STATUS[b], STATUS[d]);
+        } else if (!strcmp(command, "echo")) {
+            printf("%s\n", rest);
+        } else {
+            printf("unknown command %s\n", command);
+        }
+    }
+    return 0;
+}
