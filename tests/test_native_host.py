@@ -332,3 +332,82 @@ print("VALUES", *observer.last_real_values(index, [{vrs['x']}, {vrs['v']}, {vrs[
     [line] = [line for line in proc.stdout.splitlines() if line.startswith("VALUES ")]
     values = tuple(float(value) for value in line.split()[1:])
     assert values == pytest.approx(_fmpy_held_command(valve_fmu), rel=1e-9)
+
+
+# --- any call sequence ------------------------------------------------------------------------
+def _random_script(rng, fmu_folder, state_file, length=150):
+    """Random FMI calls, weighted so that runs often get far (initialized, stepping, saving
+    and restoring states) before something wrong sends them to the error state."""
+    _, _, _, vrs = fmu_folder
+    values = ["nan", "inf", "-inf", "-1", "0", "1e-3", "0.004", "1e5", "3e6", "1e12"]
+    real_vrs = list(range(0, 26))  # every Real, the Integer phase and two that do not exist
+    script = [instantiate(fmu_folder)]
+    choices = {  # the first ones lead on, the others are mostly refused
+        "advance": 40, "command": 10, "reinit": 8, "get_state": 6, "set_state": 6,
+        "serialize": 3, "deserialize": 3, "free_state": 2, "outputs": 4,
+        "set_real": 3, "get_real": 1, "get_integer": 1, "step": 2, "set_string": 1,
+        "null_calls": 1, "debug_logging": 2, "status_terminated": 1, "status_last_time": 1,
+        "setup": 1, "enter": 1, "exit": 1, "terminate": 1, "reset": 1, "instantiate": 1,
+        "free": 1}
+    kinds, weights = list(choices), np.array(list(choices.values()), dtype=float)
+    for kind in rng.choice(kinds, size=length, p=weights / weights.sum()):
+        if kind == "instantiate":
+            script.append(instantiate(fmu_folder, logging=int(rng.integers(2))))
+        elif kind == "reinit":
+            script += ["reset", "setup 0", "enter", "exit"]
+        elif kind == "outputs":
+            script.append(f"get_real {vrs['x']} {vrs['v']} {vrs['x_max']}")
+        elif kind == "advance":
+            script.append(f"advance {rng.choice(['0.001', '0.005', '0.02'])}")
+        elif kind == "command":
+            script.append(f"set_real {vrs['p_command']} {rng.choice(['1e5', '25e5', '3e6'])}")
+        elif kind == "setup":
+            script.append(f"setup {rng.choice(['0', '1', 'nan'])}")
+        elif kind == "set_real":
+            script.append(f"set_real {rng.choice(real_vrs)} {rng.choice(values)}")
+        elif kind in ("get_real", "get_integer"):
+            script.append(f"{kind} {rng.choice(real_vrs)} {vrs['x']}")
+        elif kind == "step":
+            script.append(f"step {rng.choice(['0', '0.01', '5'])} "
+                          f"{rng.choice(['0.001', '0', '-1', 'nan'])}")
+        elif kind in ("serialize", "deserialize"):
+            script.append(f"{kind} {state_file}")
+        elif kind == "debug_logging":
+            script.append(f"debug_logging {rng.integers(2)} "
+                          f"{rng.choice(['', 'logEvents', 'logStatusError', 'logNothing'])}")
+        elif kind == "set_string":
+            script.append(f"set_string {rng.choice(real_vrs)} 100% {rng.integers(99)}%s")
+        else:
+            script.append(kind)
+    return script
+
+
+def _run_random(host, fmu_folder, tmp_path, seed):
+    _, library, _, _ = fmu_folder
+    rng = np.random.default_rng(seed)
+    proc = run_host(host, library, _random_script(rng, fmu_folder, tmp_path / "state.bin"))
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    results = [line.split() for line in proc.stdout.splitlines()
+               if line and not line.startswith(("LOG ", "instantiate ", "free ", "python_info"))]
+    assert all(len(r) >= 2 and r[1] in ("OK", "WARNING", "DISCARD", "ERROR") for r in results), \
+        [r for r in results if len(r) < 2 or r[1] not in ("OK", "WARNING", "DISCARD", "ERROR")]
+    assert "FATAL" not in proc.stdout
+    return proc.stdout
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_no_call_sequence_crashes_the_host(host, fmu_folder, tmp_path, seed):
+    """Random sequences of FMI calls with random arguments (NaN, out of range, wrong value
+    references, in any order, after free): the host never crashes and every call returns
+    a status; none is fmi2Fatal."""
+    _run_random(host, fmu_folder, tmp_path, seed)
+
+
+def test_random_call_sequences_get_far(host, fmu_folder, tmp_path):
+    """The sequences above are not all refused at once: over the seeds, many steps succeed,
+    states are restored, and the valve leaves the seat."""
+    outputs = "".join(_run_random(host, fmu_folder, tmp_path, seed) for seed in range(8))
+    counts = {word: outputs.count(word) for word in ("advance OK", "set_state OK",
+                                                     "left the seat")}
+    assert counts["advance OK"] > 100 and counts["set_state OK"] > 5, counts
+    assert counts["left the seat"] > 0, counts

@@ -6,7 +6,8 @@
  *   instantiate NAME GUID URI LOGGING [TYPE]     -> "instantiate ok" | "instantiate NULL"
  *   setup START [STOP]  enter  exit  terminate  reset  free
  *   set_real VR VALUE   set_string VR TEXT...   get_real VR...   get_integer VR...
- *   step T H            debug_logging ON [CATEGORY...]
+ *   step T H            advance H (a step from the end of the last good one)
+ *   debug_logging ON [CATEGORY...]
  *   get_state  set_state  free_state  serialize FILE  deserialize FILE
  *   status_terminated  status_last_time  python_info  rss  null_calls  echo TEXT...
  *
@@ -94,6 +95,7 @@ int main(int argc, char **argv) {
     fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
     fmi2Component c = NULL;
     fmi2FMUstate state = NULL;
+    double now = 0.0; /* end of the last step that returned OK */
     char line[1 << 16];
     setvbuf(stdout, NULL, _IOLBF, 0);
     while (fgets(line, sizeof line, stdin)) {
@@ -116,6 +118,7 @@ int main(int argc, char **argv) {
         } else if (!strcmp(command, "setup")) {
             double start = 0.0, stop = 0.0;
             int n = sscanf(rest, "%lf %lf", &start, &stop);
+            now = start;
             report(command, F(fmi2SetupExperiment)(c, fmi2False, 0.0, start, n == 2, stop));
         } else if (!strcmp(command, "enter")) {
             report(command, F(fmi2EnterInitializationMode)(c));
@@ -161,10 +164,13 @@ int main(int argc, char **argv) {
                 for (size_t i = 0; i < n; i++) printf(" %d", values[i]);
             }
             printf("\n");
-        } else if (!strcmp(command, "step")) {
-            double t = 0.0, h = 0.0;
-            sscanf(rest, "%lf %lf", &t, &h);
-            report(command, F(fmi2DoStep)(c, t, h, fmi2False));
+        } else if (!strcmp(command, "step") || !strcmp(command, "advance")) {
+            double t = now, h = 0.0;
+            if (!strcmp(command, "step")) sscanf(rest, "%lf %lf", &t, &h);
+            else sscanf(rest, "%lf", &h);
+            fmi2Status s = F(fmi2DoStep)(c, t, h, fmi2False);
+            if (s == fmi2OK) now = t + h;
+            report(command, s);
         } else if (!strcmp(command, "debug_logging")) {
             int on = 0, step = 0;
             sscanf(rest, "%d %n", &on, &step);
