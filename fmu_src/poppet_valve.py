@@ -255,29 +255,33 @@ class PoppetValve(Fmi2Slave):
         self._publish()
 
     def do_step(self, current_time, step_size):
-        model = self._model
-        if self._error is not None:
-            return self._refuse_step(f"doStep at t = {current_time!r} s refused: {self._error}")
-        if model is None:
-            return self._refuse_step("doStep before the end of initialization")
-        if self._refused:
-            why = "; ".join(self._refused.values())
-            return self._refuse_step(f"doStep at t = {current_time!r} s refused: an input was "
-                                     f"refused and no valid value has been set since ({why})")
+        model, inputs = self._model, self._inputs
+        if model is None or self._error is not None or self._refused:
+            return self._refuse_step(self._why_no_step(current_time))
         if abs(current_time - model.t) > TIME_TOLERANCE * max(1.0, abs(model.t)):
             return self._refuse_step(f"doStep from t = {current_time!r} s, but the FMU is at "
                                      f"t = {model.t!r} s (use fmi2SetFMUstate to go back)")
         n_events = len(model.events)
-        try:
-            model.advance(current_time + step_size, self._inputs["p_command"],
-                          self._inputs["p_upstream"])
+        try:  # at rest under unchanged inputs this costs no integration (ValveModel.advance)
+            moved = model.advance(current_time + step_size, inputs["p_command"],
+                                  inputs["p_upstream"])
         except Exception as exc:  # the model state is unchanged (ValveModel.advance)
             return self._refuse_step(f"doStep from t = {current_time!r} s over {step_size!r} s "
                                      f"refused: {exc}")
-        self._publish()
-        if len(model.events) != n_events:
-            self._log_events(n_events)
+        if moved:
+            self._publish()
+            if len(model.events) != n_events:
+                self._log_events(n_events)
         return True
+
+    def _why_no_step(self, current_time):
+        if self._model is None:
+            return "doStep before the end of initialization"
+        if self._error is not None:
+            return f"doStep at t = {current_time!r} s refused: {self._error}"
+        why = "; ".join(self._refused.values())
+        return (f"doStep at t = {current_time!r} s refused: an input was refused and no valid "
+                f"value has been set since ({why})")
 
     def _publish(self):
         model, out = self._model, self._outputs

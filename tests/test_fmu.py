@@ -210,15 +210,20 @@ def test_any_step_size_matches_plain_model(valve_fmu, stop_time, step):
     assert_same_run(traj, reference)
 
 
-def test_step_sizes_agree_with_each_other(valve_fmu):
+@pytest.mark.parametrize("h, rel", [(None, 1e-4), (1e-5, 1e-7)])
+def test_step_sizes_agree_with_each_other(valve_fmu, h, rel):
+    """A communication step shorter than h shortens the RK4 steps, so results differ by the
+    integrator's error: within the default step's accuracy (1e-4, docs/internal-step.md)
+    at the default h, and far less at h = 1e-5 s."""
     results = {}
     for step in (1e-4, 3.3e-5, 0.01, 0.05):
-        traj = fmu_run.simulate(valve_fmu, HIGH_COMMAND, stop_time=0.05, output_interval=step)
+        traj = fmu_run.simulate(valve_fmu, HIGH_COMMAND, stop_time=0.05, output_interval=step,
+                                start_values={} if h is None else {"h": h})
         results[step] = (traj.x[-1], traj.v[-1], traj.phase[-1])
     x_ref, v_ref, phase_ref = results[1e-4]
     for x, v, phase in results.values():
         assert phase == phase_ref
-        assert x == pytest.approx(x_ref, rel=1e-7) and v == pytest.approx(v_ref, rel=1e-6)
+        assert x == pytest.approx(x_ref, rel=rel) and v == pytest.approx(v_ref, rel=10 * rel)
 
 
 def test_fmu_time_is_exactly_the_requested_end_time(valve_fmu):

@@ -137,11 +137,12 @@ def test_c_oil_and_the_cap_estimate_come_from_the_model(quick_report):
     study = data["step_study"]
     params = ValveParameters.reference(data["calibration"]).with_changes(**CASES["4mm"])
     assert study["c_oil"] == params.c_oil  # the model's property, not a second derivation
-    # the estimate: the model's ratio 2 c s h / m at 1 for s = the largest sampled speed
+    # the estimate: the model's ratio 2 c s h / m at its limit for s = the largest speed
+    from valve_model.motion import STIFFNESS_LIMIT
     assert study["h_cap_estimate"] == pytest.approx(
-        params.m / (2.0 * params.c_oil * study["v_max_oil"]), rel=1e-12)
+        STIFFNESS_LIMIT * params.m / (2.0 * params.c_oil * study["v_max_oil"]), rel=1e-12)
     markdown = (quick_report / "report.md").read_text(encoding="utf-8")
-    assert "2 c s h / m > 1, s = max(|v|, sqrt(|F| / c))" in markdown
+    assert f"2 c s h / m > {STIFFNESS_LIMIT:g}, s = max(|v|, sqrt(|F| / c))" in markdown
     assert f"step cap acts above h = {study['h_cap_estimate']:.2e} s (estimated)" in markdown
     assert f"| `c_oil` | {params.c_oil:.6g} (2 mm: " in markdown
 

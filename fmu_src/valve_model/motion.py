@@ -42,20 +42,21 @@ SEAT_REACHED, LEFT_FULL_STROKE, STOPPED, STARTED, AIR_REGION = (
     "seated", "left_full_stroke", "stopped", "started", "air_region")
 
 
-def _input_function(value, spec):
-    """Turn a held value (float) or a history (callable of t) into a function of t."""
-    if callable(value):
-        lo, hi = spec.minimum, spec.maximum
+def _as_function(value, spec):
+    """A pressure as a function of t: a history (callable) checked at every evaluation, or a
+    held number checked once."""
+    if not callable(value):
+        value = spec.check(value)
+        return lambda t: value
+    lo, hi = spec.minimum, spec.maximum
 
-        def checked(t):  # every evaluation, not just the interval's ends
-            pressure = value(t)
-            if lo <= pressure <= hi:  # False for NaN
-                return pressure
-            return spec.check(pressure)  # raises ValueError naming the quantity
+    def checked(t):  # every evaluation, not just the interval's ends
+        pressure = value(t)
+        if lo <= pressure <= hi:  # False for NaN
+            return pressure
+        return spec.check(pressure)  # raises ValueError naming the quantity
 
-        return checked, False
-    value = spec.check(value)
-    return (lambda t: value), True
+    return checked
 
 
 #: What each event means, for messages (the keys are every event name the model records).
@@ -70,6 +71,11 @@ EVENT_DESCRIPTIONS = {
     AIR_REGION: "left the oil region on the way down",
 }
 EVENT_NAMES = frozenset(EVENT_DESCRIPTIONS)
+
+#: Largest |h da/dv| = 2 c s h / m allowed in the oil phase: RK4's stability interval on
+#: the negative real axis ends at 2.785. 2 keeps a margin and every figure of Tables 1, 2
+#: and 4 within 2e-5 of the paper's h = 5e-6 s (docs/internal-step.md); 2.5 did not.
+STIFFNESS_LIMIT = 2.0
 
 
 def _finite(value, label, unit):
@@ -122,8 +128,13 @@ class ValveModel:
 
     >>> model = ValveModel()
     >>> model.advance(0.1, p_command=30e5, p_upstream=5e5)   # a held 29 bar gauge command
-    >>> model.phase in (AIR_PHASE, OIL_PHASE, FULLY_OPEN)
     True
+    >>> model.phase == OIL_PHASE, round(model.x * 1e3, 3)    # mm
+    (True, 22.901)
+    >>> model.advance(0.4, p_command=30e5, p_upstream=5e5), model.phase == FULLY_OPEN
+    (True, True)
+    >>> model.advance(0.5, p_command=30e5, p_upstream=5e5)   # at rest: only the time moves
+    False
     """
 
     def __init__(self, params=None, t0=0.0):
@@ -134,6 +145,10 @@ class ValveModel:
         self.direction = 0    # 0 at rest, +1 opening, -1 closing
         self.x_max = 0.0      # m, largest displacement so far (peak hold, sees events in a step)
         self.events = []      # [(time s, event name, velocity just before the event m/s)]
+        p = self.params  # fixed for the model's life: what the loop needs, computed once
+        self._constants = (p.k, p.f, 1.0 / p.m, p.h, p.x_air, p.x_stroke, p.c_oil)  # Eq. (8)
+        self._held, self._held_force = None, 0.0  # last held (p_command, p_upstream), F(t)
+        self._rests_under = None  # held (p_command, p_upstream) under which it rests
 
     # --- state --------------------------------------------------------------------------
     @property
@@ -166,6 +181,7 @@ class ValveModel:
         """
         checked = _checked_state(state, self.params.x_stroke)
         self.t, self.x, self.v, self.direction, self.x_max, self.events = checked
+        self._rests_under = None
 
     def event_time(self, name):
         """Time of the first event called ``name``, or None."""
@@ -202,27 +218,40 @@ class ValveModel:
         """Integrate to ``t_end`` (s) under absolute pressures in Pa.
 
         Each pressure is either a number, held over the interval (FMI co-simulation), or a
-        function of time. On any error the state is left as it was before the call.
+        function of time. Returns True if the state changed beyond the time (the poppet
+        moved, or an event happened), False if it rested. On any error the state is left
+        as it was before the call.
+
+        A poppet found at rest under held pressures stays at rest while they stay the
+        same: the next call with the same numbers only moves the time, at no cost.
         """
+        if (p_command, p_upstream) == self._rests_under and self.t <= t_end < math.inf:
+            self.t = t_end
+            return False
         t_end = float(t_end)
         if not math.isfinite(t_end) or t_end < self.t - 1e-12 * max(1.0, abs(self.t)):
             raise ValueError(f"t_end = {t_end!r} s must be finite and not before the current "
                              f"time {self.t!r} s")
-        pc, pc_held = _input_function(p_command, INPUT_SPECS["p_command"])
-        pu, pu_held = _input_function(p_upstream, INPUT_SPECS["p_upstream"])
-        for when in (self.t, t_end):
-            INPUT_SPECS["p_command"].check(pc(when))
-            INPUT_SPECS["p_upstream"].check(pu(when))
-        if pc_held and pu_held:
-            held = self.driving_force(pc(0.0), pu(0.0))
-            drive = lambda t: held  # noqa: E731
+        held = not (callable(p_command) or callable(p_upstream))
+        if held:
+            if (p_command, p_upstream) != self._held:  # checked and F(t) computed once
+                force = self.driving_force(INPUT_SPECS["p_command"].check(p_command),
+                                           INPUT_SPECS["p_upstream"].check(p_upstream))
+                self._held, self._held_force = (p_command, p_upstream), force
+            force = self._held_force
+            drive = lambda t: force  # noqa: E731
         else:
-            force = self.driving_force
-            drive = lambda t: force(pc(t), pu(t))  # noqa: E731
+            pc = _as_function(p_command, INPUT_SPECS["p_command"])
+            pu = _as_function(p_upstream, INPUT_SPECS["p_upstream"])
+            for when in (self.t, t_end):  # a history may be bad at either end
+                pc(when), pu(when)
+            driving_force = self.driving_force
+            drive = lambda t: driving_force(pc(t), pu(t))  # noqa: E731
         # Events are only ever appended, so their count is enough to roll them back.
         snapshot = (self.t, self.x, self.v, self.direction, self.x_max, len(self.events))
+        self._rests_under = None
         try:
-            self._integrate(t_end, drive, pc_held and pu_held)
+            rested = self._integrate(t_end, drive, held)
             if not (math.isfinite(self.x) and math.isfinite(self.v)):
                 raise ArithmeticError(f"the integration diverged (x = {self.x!r} m, "
                                       f"v = {self.v!r} m/s); reduce h = {self.params.h!r} s")
@@ -231,12 +260,15 @@ class ValveModel:
             del self.events[n_events:]
             raise
         self.t = t_end  # no drift: the end time is the requested one
+        if rested:
+            self._rests_under = self._held
+        return snapshot[1:] != (self.x, self.v, self.direction, self.x_max, len(self.events))
 
     def _integrate(self, t_end, drive, held):
-        p = self.params
-        k, f, inv_m, h = p.k, p.f, 1.0 / p.m, p.h
-        x_air, x_stroke, c_oil = p.x_air, p.x_stroke, p.c_oil
+        """The event-exact RK4 loop; True if it ended at rest under a constant force."""
+        k, f, inv_m, h, x_air, x_stroke, c_oil = self._constants
         has_oil = x_air < x_stroke
+        rested = False
         sliver = 1e-12 * max(1.0, abs(t_end))
         events = self.events
         t, x, v, d = self.t, self.x, self.v, self.direction
@@ -251,7 +283,7 @@ class ValveModel:
                 d = self._break_away(drive(t) - k * x)
                 if d == 0:
                     if held:  # constant force: it stays at rest for the whole interval
-                        t = t_end
+                        t, rested = t_end, True
                         break
                     d_end = self._break_away(drive(t + step) - k * x)
                     if d_end == 0:
@@ -277,12 +309,12 @@ class ValveModel:
                 bound = x_air if (has_oil and x > x_air and x_air > 0.0) else 0.0
             friction = f * d
             if c > 0.0:
-                # Keep |h da/dv| = 2 c |v| h / m <= 1, inside RK4's stability region, for the
-                # larger of |v| and the speed sqrt(|F|/c) that the present net force F drives
-                # it towards (from rest, |v| alone would allow any step).
+                # Keep |h da/dv| = 2 c |v| h / m <= STIFFNESS_LIMIT, inside RK4's stability
+                # interval, for the larger of |v| and the speed sqrt(|F|/c) that the present
+                # net force F drives it towards (from rest, |v| alone would allow any step).
                 net = drive(t) - k * x - c * v * abs(v) - friction  # N
                 speed = max(abs(v), math.sqrt(abs(net) / c))
-                stiff = 2.0 * c * speed * inv_m * step
+                stiff = 2.0 * c * speed * inv_m * step / STIFFNESS_LIMIT
                 if stiff > 1.0:
                     step /= stiff
 
@@ -334,3 +366,4 @@ class ValveModel:
                 events.append((t, AIR_REGION, v_e))
         self.t, self.x, self.v, self.direction = t, x, v, d
         self.x_max = max(x_max, x)
+        return rested

@@ -26,6 +26,10 @@ SEAT_DIAMETER = 0.175  # m, paper Fig. 1c (D_seat)
 STANDARD_UPSTREAM_PRESSURE = 5.0e5  # Pa absolute, paper's standard reference
 STANDARD_AMBIENT_PRESSURE = 1.0e5  # Pa absolute (downstream and chamber 3), paper
 CRACK_PRESSURE_GAUGE = 18.32e5  # Pa gauge, paper Table 1 (simulation)
+#: s, the default internal RK4 step: the largest of the accuracy study's steps that keeps
+#: every figure of Tables 1, 2 and 4 within 5e-5 (relative) of the paper's h = 5e-6 s
+#: (``valve-step-study``, docs/internal-step.md; the criterion is 5e-4).
+DEFAULT_INTERNAL_STEP = 1e-3
 
 
 @dataclass(frozen=True)
@@ -84,8 +88,10 @@ _SPECS = (
          "paper (1 bar)", "bar"),
     Spec("g", "m/s2", 0.0, 100.0, "Gravitational acceleration (valve stem vertical)",
          "standard gravity"),
-    Spec("h", "s", 1e-9, 1e-2, "Internal RK4 step (a step is shortened to end on an event)",
-         "chosen: within 0.05 % of the paper's 5e-6 s on Table 1 (measured: 2e-11)"),
+    Spec("h", "s", 1e-9, 1e-2, "Internal RK4 step (a step is shortened to end on an event, "
+         "and in the oil phase where the damping is stiff)",
+         "chosen by an accuracy study (docs/internal-step.md): Tables 1, 2 and 4 within "
+         "0.005 % of the paper's 5e-6 s"),
 )
 SPECS = {spec.name: spec for spec in _SPECS}
 
@@ -160,7 +166,7 @@ class ValveParameters:
             x_stroke=30e-3,
             p_ambient=STANDARD_AMBIENT_PRESSURE,
             g=9.80665,
-            h=cal["internal_step"],
+            h=DEFAULT_INTERNAL_STEP,
         )
 
     def with_changes(self, **changes):

@@ -134,13 +134,19 @@ def model_parameters(params):
     return ValveParameters(**{f.name: params[f.name] for f in fields(ValveParameters)})
 
 
+def _stiffness_limit():
+    from valve_model.motion import STIFFNESS_LIMIT
+    return STIFFNESS_LIMIT
+
+
 def cap_onset_estimate(traj):
     """An *estimate*, for display, of the internal step h (s) above which the model's
     oil-phase step cap acts in this run; None without an oil phase.
 
     The cap is the model's rule (``valve_model.motion``): an oil-phase step h is shortened
-    where 2 c s h / m > 1, s = max(|v|, sqrt(|F| / c)), F the net force. The estimate is the
-    h at which that ratio reaches 1 for s = the largest *sampled* oil-phase speed, with m and
+    where 2 c s h / m > STIFFNESS_LIMIT, s = max(|v|, sqrt(|F| / c)), F the net force. The
+    estimate is the h at which that ratio reaches the limit for s = the largest *sampled*
+    oil-phase speed, with m and
     c = c_oil from ``ValveParameters``. It ignores the force term, which can exceed |v|
     briefly after the velocity reset (the cap can act there a little below the estimate).
     The report uses it to mark the step-study runs that are capped, to keep them out of the
@@ -150,7 +156,7 @@ def cap_onset_estimate(traj):
     if not v_max:
         return None
     params = model_parameters(traj.extra["parameters"])
-    return params.m / (2.0 * params.c_oil * v_max)
+    return _stiffness_limit() * params.m / (2.0 * params.c_oil * v_max)
 
 
 def stroke_extrapolation_error(traj):
@@ -905,10 +911,11 @@ def _step_section(doc, ctx):
     doc.bullets([
         f"**The oil-phase step cap (from above).** The model's rule "
         f"(`fmu_src/valve_model/motion.py`): an oil-phase step h is shortened where "
-        f"2 c s h / m > 1, s = max(|v|, sqrt(|F| / c)) with F the net force, so that "
-        f"|h da/dv| stays inside RK4's stability region (the force term caps the first step "
-        f"after the velocity reset, from v = 0, too). An estimate of where it starts to act: "
-        f"that ratio reaches 1 for c = c_oil = {study['c_oil']:.4g} N s2/m2 (the model's "
+        f"2 c s h / m > {_stiffness_limit():g}, s = max(|v|, sqrt(|F| / c)) with F the net "
+        f"force, so that |h da/dv| stays inside RK4's stability interval (which ends at "
+        f"2.785; the force term caps the first step after the velocity reset, from v = 0, "
+        f"too). An estimate of where it starts to act: that ratio reaches the limit for "
+        f"c = c_oil = {study['c_oil']:.4g} N s2/m2 (the model's "
         f"`ValveParameters.c_oil`), m = {study['mass']:.4g} kg and s = the largest sampled "
         f"phase-2 speed {_num(study['v_max_oil'], '.4f')} m/s at h_cap ~ {_sci(cap)} s; "
         f"the table marks the runs above it \"oil-phase step capped\" (the force term can "
@@ -1103,7 +1110,7 @@ def _differences(doc, ctx, params4, params2):
         "continuous F(t): an effect of the order of one communication step, quantified in the "
         "step-size section; the tables use the finest step.",
         f"**Oil-phase step cap.** Not in the paper: the model shortens an oil-phase step h "
-        f"where 2 c s h / m > 1, s = max(|v|, sqrt(|F| / c)) "
+        f"where 2 c s h / m > {_stiffness_limit():g}, s = max(|v|, sqrt(|F| / c)) "
         f"(`fmu_src/valve_model/motion.py`), to keep RK4 stable. By the estimate described "
         f"in the step-size section, at the default "
         f"h = {h_def:g} s it is "
