@@ -86,6 +86,13 @@ OUTPUT_DESCRIPTIONS = {
 C_OIL_DESCRIPTION = ("Quadratic damping coefficient of the oil phase (Eq. 8), "
                      "rho_oil A_piston1 / 2 ((A_piston - A_stem) / (C_d A_or))^2")
 EVENTS = "logEvents"
+#: Private to the native front (never shown to the host): "I rest". After a step that
+#: leaves the model resting under the held inputs, the front completes the next steps
+#: itself, without calling this class, until a value is set to something new; before any
+#: call that reads or changes the state it hands the elapsed time over in one step. The
+#: contract this relies on: while the model rests, no output depends on time, and setting
+#: a variable to the value it has changes nothing.
+REST = "valveFrontRest"
 _STATE_VERSION = 2
 #: Relative tolerance on a doStep's start time against the FMU's time.
 TIME_TOLERANCE = 1e-9
@@ -116,6 +123,7 @@ class PoppetValve(Fmi2Slave):
         self._outputs = {"x": 0.0, "v": 0.0, "phase": 0, "opening": 0.0, "x_max": 0.0}
         self._start_time = 0.0
         self._model = None   # built at the end of initialization
+        self._rest_told = False  # the front was told that the model rests (REST)
         if _LOAD_ERROR:
             self.log(_LOAD_ERROR, Fmi2Status.error)
             return
@@ -168,6 +176,7 @@ class PoppetValve(Fmi2Slave):
         spec = INPUT_SPECS[name]
 
         def setter(value):
+            self._rest_told = False  # a new value: the front steps through here again
             try:
                 self._inputs[name] = spec.check(value)
             except ValueError as exc:
@@ -261,10 +270,10 @@ class PoppetValve(Fmi2Slave):
         if abs(current_time - model.t) > TIME_TOLERANCE * max(1.0, abs(model.t)):
             return self._refuse_step(f"doStep from t = {current_time!r} s, but the FMU is at "
                                      f"t = {model.t!r} s (use fmi2SetFMUstate to go back)")
-        n_events = len(model.events)
+        p_command, p_upstream = inputs["p_command"], inputs["p_upstream"]
+        n_events, steady = len(model.events), model.rests_under(p_command, p_upstream)
         try:  # at rest under unchanged inputs this costs no integration (ValveModel.advance)
-            moved = model.advance(current_time + step_size, inputs["p_command"],
-                                  inputs["p_upstream"])
+            moved = model.advance(current_time + step_size, p_command, p_upstream)
         except Exception as exc:  # the model state is unchanged (ValveModel.advance)
             return self._refuse_step(f"doStep from t = {current_time!r} s over {step_size!r} s "
                                      f"refused: {exc}")
@@ -272,6 +281,12 @@ class PoppetValve(Fmi2Slave):
             self._publish()
             if len(model.events) != n_events:
                 self._log_events(n_events)
+            self._rest_told = False
+        if steady and not self._rest_told:
+            # a second step at rest under the same inputs: the front may step alone now
+            # (inputs that change at every step, a rising command, never get here)
+            self.log("resting", Fmi2Status.ok, REST)
+            self._rest_told = True
         return True
 
     def _why_no_step(self, current_time):
@@ -319,6 +334,7 @@ class PoppetValve(Fmi2Slave):
         self._inputs.update(inputs)
         self._refused = refused
         self._start_time, self._model, self._error = start_time, model, error
+        self._rest_told = False
         if model is not None:
             self._publish()
         else:

@@ -411,3 +411,28 @@ def test_random_call_sequences_get_far(host, fmu_folder, tmp_path):
                                                      "left the seat")}
     assert counts["advance OK"] > 100 and counts["set_state OK"] > 5, counts
     assert counts["left the seat"] > 0, counts
+
+
+# --- resting steps completed by the front ----------------------------------------------------
+def test_long_rests_between_cycles_give_the_plain_models_trajectory(host, fmu_folder):
+    """Ten seconds at rest between two open-and-close cycles, at 10 ms: the front completes
+    the resting steps without the slave, and the trajectory is the plain model's."""
+    from valve_model import ValveParameters
+    from valve_tools import plain
+    _, library, _, vrs = fmu_folder
+    dt, stop = 0.01, 12.0
+    def command(t):
+        return 30e5 if (0.0 <= t < 0.6) or (10.0 <= t < 10.6) else 1e5
+    grid = fmu_run.communication_grid(stop, dt)
+    lines = [instantiate(fmu_folder, logging=0), "setup 0", "enter", "exit"]
+    for t0, t1 in zip(grid[:-1].tolist(), grid[1:].tolist()):
+        lines += [f"set_real {vrs['p_command']} {command(t0)!r}", f"step {t0!r} {t1 - t0!r}",
+                  f"get_real {vrs['x']} {vrs['v']}"]
+    proc = run_host(host, library, lines)
+    assert proc.returncode == 0 and set(statuses(proc.stdout, "step")) == {"OK"}
+    got = np.array([[float(v) for v in line.split()[2:]] for line in proc.stdout.splitlines()
+                    if line.startswith("get_real OK")])
+    reference, _ = plain.run_sampled(ValveParameters.reference(), command, 5e5, stop, dt)
+    np.testing.assert_allclose(got[:, 0], reference.x[1:], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(got[:, 1], reference.v[1:], rtol=1e-12, atol=1e-12)
+    assert got[:, 0].max() == 0.03 and got[-1, 0] == 0.0  # opened fully, closed again

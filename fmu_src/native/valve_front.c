@@ -24,6 +24,12 @@
  *    fmi2SetDebugLogging ask; errors and warnings are logged unless switched off; every
  *    message is escaped for printf-style loggers ('%' -> "%%").
  *  - FMU states carry the FMI state they were taken in and, serialized, this FMU's GUID.
+ *  - Rest: when the slave logs PV_REST_CATEGORY at the end of a step, it rests and stays at
+ *    rest, with outputs that do not change, as long as no value is set to something new.
+ *    Until then the front completes fmi2DoStep itself (no call into Python); before any
+ *    call that changes or reads the slave's state it hands the elapsed time to the slave
+ *    in one step. Setting a Real to the value it already has changes nothing and is not
+ *    forwarded. (The contract is documented in the slave, fmu_src/poppet_valve.py.)
  *
  * Build (valve_tools.build): cc -shared -fPIC -fvisibility=hidden -I<FMI 2.0 headers>
  *   -DPV_GUID=... -DPV_BUILD_LIBPYTHON=... -DPV_INNER_LIBRARY=... valve_front.c -ldl -lpthread
@@ -55,6 +61,9 @@
 #define PV_BUILD_LIBPYTHON ""
 #endif
 #define PV_LIBPYTHON_ENV "POPPET_VALVE_LIBPYTHON"
+#define PV_REST_CATEGORY "valveFrontRest" /* private: the slave's "I rest" (never shown) */
+#define PV_KNOWN_MAX 4096                 /* value references whose last value is kept */
+#define PV_TIME_TOLERANCE 1e-9            /* relative, as the slave's own check */
 #define PV_MIN_MINOR 9 /* Python 3.9 or newer runs the slave */
 #define PV_MAX_MINOR 20
 
@@ -447,6 +456,12 @@ typedef struct Front {
     unsigned categories;            /* enabled categories */
     fmi2Status logged;              /* worst status logged during the current call */
     double start_time, last_successful_time;
+    int rest_announced;             /* the slave logged PV_REST_CATEGORY in this call */
+    int resting;                    /* the front completes steps itself ... */
+    double rest_from;               /* ... and the slave's own time is still this */
+    double *known;                  /* last Real value accepted per value reference */
+    unsigned char *is_known;
+    size_t n_known;
 } Front;
 
 typedef struct {
@@ -460,6 +475,10 @@ static void forward_log(fmi2ComponentEnvironment env, fmi2String instance, fmi2S
     Front *f = ((Slot *)env)->owner;
     (void)instance;
     if (!f) return;
+    if (category && strcmp(category, PV_REST_CATEGORY) == 0) {
+        f->rest_announced = 1;
+        return;
+    }
     if (status > f->logged && status <= fmi2Fatal) f->logged = status;
     unsigned bit = category_bit(category, status);
     if (f->categories & bit) host_log(&f->host, f->name, status, bit, message ? message : "");
@@ -487,6 +506,52 @@ static fmi2Status finish(Front *f, fmi2Status status) {
 static Front *checked(fmi2Component c) {
     Front *f = (Front *)c;
     return (f && f->magic == PV_MAGIC) ? f : NULL;
+}
+
+/* --- rest: steps the front completes itself ------------------------------------------- */
+
+/* Hand the time the front stepped alone to the slave (one step: it only moves its time). */
+static fmi2Status catch_up(Front *f) {
+    if (!f->resting) return fmi2OK;
+    f->resting = 0;
+    if (!(f->last_successful_time > f->rest_from)) return fmi2OK;
+    return inner.doStep(f->inner, f->rest_from, f->last_successful_time - f->rest_from,
+                        fmi2False);
+}
+
+static void forget_values(Front *f) {
+    if (f->is_known) memset(f->is_known, 0, f->n_known);
+}
+
+/* 1 if every value equals the one last accepted for its value reference. */
+static int all_known(const Front *f, const fmi2ValueReference vr[], size_t nvr,
+                     const fmi2Real value[]) {
+    for (size_t i = 0; i < nvr; i++)
+        if (vr[i] >= f->n_known || !f->is_known[vr[i]] || f->known[vr[i]] != value[i]) return 0;
+    return 1;
+}
+
+static void remember_values(Front *f, const fmi2ValueReference vr[], size_t nvr,
+                            const fmi2Real value[], int accepted) {
+    for (size_t i = 0; i < nvr; i++) {
+        if (vr[i] >= PV_KNOWN_MAX) continue;
+        if (vr[i] >= f->n_known) {
+            size_t n = (size_t)vr[i] + 16 < PV_KNOWN_MAX ? (size_t)vr[i] + 16 : PV_KNOWN_MAX;
+            double *known = realloc(f->known, n * sizeof *known);
+            if (known) f->known = known;
+            unsigned char *is_known = realloc(f->is_known, n);
+            if (!known || !is_known) { /* out of memory: keep nothing */
+                if (is_known) f->is_known = is_known;
+                forget_values(f);
+                return;
+            }
+            memset(is_known + f->n_known, 0, n - f->n_known);
+            f->is_known = is_known;
+            f->n_known = n;
+        }
+        f->known[vr[i]] = value[i];
+        f->is_known[vr[i]] = (unsigned char)accepted;
+    }
 }
 
 /* Begin a call allowed in `allowed`; returns from the caller with fmi2Error otherwise. */
@@ -728,6 +793,8 @@ void fmi2FreeInstance(fmi2Component c) {
     if (!f) return;
     if (f->state != FATAL) give_slot(f->slot); /* else it may be corrupt: leak it */
     f->magic = 0;
+    free(f->known);
+    free(f->is_known);
     free(f->name);
     free(f);
 }
@@ -785,13 +852,17 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
 
 fmi2Status fmi2Terminate(fmi2Component c) {
     BEGIN("fmi2Terminate", STEP_COMPLETE | STEP_FAILED)
-    fmi2Status s = finish(f, inner.terminate(f->inner));
+    fmi2Status s = finish(f, catch_up(f));
+    if (s > fmi2Warning) return s;
+    s = finish(f, inner.terminate(f->inner));
     if (s <= fmi2Warning) f->state = TERMINATED;
     return s;
 }
 
 fmi2Status fmi2Reset(fmi2Component c) {
     BEGIN("fmi2Reset", ANY_LIVE)
+    f->resting = 0;
+    forget_values(f);
     fmi2Status s = finish(f, inner.reset(f->inner));
     if (s <= fmi2Warning) {
         f->state = INSTANTIATED;
@@ -807,6 +878,9 @@ fmi2Status fmi2Reset(fmi2Component c) {
     if (nvr == 0) return fmi2OK;                                                            \
     REQUIRE(vr && value, "%s: vr or value is NULL (nvr = %zu)", function, nvr)             \
     return finish(f, call);
+
+/* For a setter: the slave catches up with the time first; the setter runs if that worked. */
+#define catch_up_then(call) (finish(f, catch_up(f)) > fmi2Warning ? fmi2Error : (call))
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        fmi2Real value[]) {
@@ -830,17 +904,25 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        const fmi2Real value[]) {
-    VALUES("fmi2SetReal", SETTABLE, inner.setReal(f->inner, vr, nvr, value))
+    BEGIN("fmi2SetReal", SETTABLE)
+    if (nvr == 0) return fmi2OK;
+    REQUIRE(vr && value, "fmi2SetReal: vr or value is NULL (nvr = %zu)", nvr)
+    if (all_known(f, vr, nvr, value)) return fmi2OK; /* the values it has: nothing changes */
+    fmi2Status s = finish(f, catch_up(f));
+    if (s > fmi2Warning) return s;
+    s = finish(f, inner.setReal(f->inner, vr, nvr, value));
+    remember_values(f, vr, nvr, value, s == fmi2OK);
+    return s;
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[]) {
-    VALUES("fmi2SetInteger", SETTABLE, inner.setInteger(f->inner, vr, nvr, value))
+    VALUES("fmi2SetInteger", SETTABLE, catch_up_then(inner.setInteger(f->inner, vr, nvr, value)))
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Boolean value[]) {
-    VALUES("fmi2SetBoolean", SETTABLE, inner.setBoolean(f->inner, vr, nvr, value))
+    VALUES("fmi2SetBoolean", SETTABLE, catch_up_then(inner.setBoolean(f->inner, vr, nvr, value)))
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -850,6 +932,8 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     REQUIRE(vr && value, "fmi2SetString: vr or value is NULL (nvr = %zu)", nvr)
     for (size_t i = 0; i < nvr; i++)
         REQUIRE(value[i], "fmi2SetString: value[%zu] is NULL", i)
+    fmi2Status s = finish(f, catch_up(f));
+    if (s > fmi2Warning) return s;
     return finish(f, inner.setString(f->inner, vr, nvr, value));
 }
 
@@ -868,8 +952,10 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
         front_log(f, fmi2Error, "fmi2GetFMUstate: *state is not a state of this FMU");
         return finish(f, fmi2Error);
     }
+    fmi2Status status = finish(f, catch_up(f));
+    if (status > fmi2Warning) return status;
     fmi2FMUstate taken = NULL;
-    fmi2Status status = finish(f, inner.getFMUstate(f->inner, &taken));
+    status = finish(f, inner.getFMUstate(f->inner, &taken));
     if (status > fmi2Warning) return status;
     if (!s && !(s = calloc(1, sizeof *s))) {
         inner.freeFMUstate(f->inner, &taken);
@@ -888,6 +974,8 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
     BEGIN("fmi2SetFMUstate", ANY_LIVE)
     FrontState *s = checked_state(state);
     REQUIRE(s, "fmi2SetFMUstate: not a state of this FMU")
+    f->resting = 0; /* the restored state replaces the slave's time and values */
+    forget_values(f);
     fmi2Status status = finish(f, inner.setFMUstate(f->inner, s->inner));
     if (status <= fmi2Warning) f->state = s->state;
     return status;
@@ -985,11 +1073,23 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                 communicationStepSize > 0.0,
             "fmi2DoStep: the step from t = %g s over %g s is not a finite, positive step "
             "(FMI 2.0 section 4.2.2)", currentCommunicationPoint, communicationStepSize)
-    fmi2Status status = finish(f, inner.doStep(f->inner, currentCommunicationPoint,
-                                               communicationStepSize,
-                                               noSetFMUStatePriorToCurrentPoint));
+    double now = f->last_successful_time;
+    if (f->resting && fabs(currentCommunicationPoint - now) <=
+                          PV_TIME_TOLERANCE * (fabs(now) > 1.0 ? fabs(now) : 1.0)) {
+        f->last_successful_time = currentCommunicationPoint + communicationStepSize;
+        return fmi2OK; /* it rests: nothing to compute */
+    }
+    fmi2Status status = finish(f, catch_up(f));
+    if (status > fmi2Warning) return status;
+    f->rest_announced = 0;
+    status = finish(f, inner.doStep(f->inner, currentCommunicationPoint, communicationStepSize,
+                                    noSetFMUStatePriorToCurrentPoint));
     if (status <= fmi2Warning) {
         f->last_successful_time = currentCommunicationPoint + communicationStepSize;
+        if (f->rest_announced && status == fmi2OK) {
+            f->resting = 1;
+            f->rest_from = f->last_successful_time;
+        }
     } else if (status == fmi2Discard) { /* pythonfmu's "refused" without a message */
         f->state = STEP_FAILED;
     }

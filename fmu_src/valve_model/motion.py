@@ -162,6 +162,11 @@ class ValveModel:
             return OIL_PHASE
         return AIR_PHASE
 
+    def rests_under(self, p_command, p_upstream):
+        """True if the poppet rests, and stays at rest, under these held pressures (as the
+        last ``advance`` found): ``advance`` with them only moves the time."""
+        return (p_command, p_upstream) == self._rests_under
+
     @property
     def opening(self):
         """x / x_stroke (1)."""

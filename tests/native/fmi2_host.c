@@ -10,6 +10,7 @@
  *   debug_logging ON [CATEGORY...]
  *   get_state  set_state  free_state  serialize FILE  deserialize FILE
  *   status_terminated  status_last_time  python_info  rss  null_calls  echo TEXT...
+ *   step_time    (the time spent in fmi2DoStep so far, s, measured around each call)
  *
  * Every FMI call prints "<command> <status>" (OK, WARNING, DISCARD, ERROR, FATAL) and the
  * values it got. The logger formats the message with vprintf, as FMI 2.0 loggers do (the
@@ -23,6 +24,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "fmi2Functions.h"
 
@@ -54,6 +56,14 @@ static void *symbol(const char *name) {
 
 static void report(const char *command, fmi2Status s) {
     printf("%s %s\n", command, s <= fmi2Pending ? STATUS[s] : "?");
+}
+
+static double step_seconds; /* time spent inside fmi2DoStep */
+
+static double seconds(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
 
 static long rss_kb(void) {
@@ -168,7 +178,9 @@ int main(int argc, char **argv) {
             double t = now, h = 0.0;
             if (!strcmp(command, "step")) sscanf(rest, "%lf %lf", &t, &h);
             else sscanf(rest, "%lf", &h);
+            double started = seconds();
             fmi2Status s = F(fmi2DoStep)(c, t, h, fmi2False);
+            step_seconds += seconds() - started;
             if (s == fmi2OK) now = t + h;
             report(command, s);
         } else if (!strcmp(command, "debug_logging")) {
@@ -219,6 +231,8 @@ int main(int argc, char **argv) {
             printf("status_last_time %s %.17g\n", STATUS[s], value);
         } else if (!strcmp(command, "python_info")) {
             python_info();
+        } else if (!strcmp(command, "step_time")) {
+            printf("step_time %.9f\n", step_seconds);
         } else if (!strcmp(command, "rss")) {
             printf("rss %ld\n", rss_kb());
         } else if (!strcmp(command, "null_calls")) {

@@ -1,5 +1,7 @@
-"""The default internal step is the accuracy study's choice, and a resting valve costs no
-integration (in the model and in the FMU)."""
+"""What the valve costs, checked for correctness (the figures are benchmarks/speed.py's):
+the default internal step is the accuracy study's choice, and a resting valve costs no
+integration, in the model and in the FMU, where the native front completes resting steps
+without calling the Python slave at all."""
 
 import pytest
 
@@ -66,3 +68,36 @@ def test_a_resting_fmu_integrates_nothing(valve_fmu, monkeypatch):
             assert fmu.do_step(t, 0.01) == "OK"
             t += 0.01
         assert counter.calls == 0 and fmu.get("x") == 0.03
+
+
+def test_a_resting_fmu_does_not_even_call_the_slave(valve_fmu, monkeypatch):
+    import sys
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(p_command=30e5) == "OK"
+        slave_class = sys.modules[fmu.package + ".poppet_valve"].PoppetValve
+        calls = []
+        original = slave_class.do_step
+        monkeypatch.setattr(slave_class, "do_step",
+                            lambda self, *args: calls.append(args) or original(self, *args))
+        t = 0.0
+        for _ in range(1000):  # opens within 0.3 s, then rests at the collar
+            assert fmu.set(p_command=30e5) == "OK"  # the value it has: not even forwarded
+            assert fmu.do_step(t, 0.01) == "OK"
+            t += 0.01
+        moving = len(calls)
+        assert moving < 60 and fmu.get("phase") == 3
+        # the slave's own time catches up when the state is read ...
+        from valve_tools import bundle
+        state = fmu.get_state()
+        assert bundle.split_state(fmu.serialize(state))[2]["model"]["t"] == pytest.approx(t)
+        assert len(calls) == moving + 1  # one step hands the rested time over
+        # ... and a new value wakes it: the valve closes
+        assert fmu.set(p_command=1e5) == "OK"
+        for _ in range(100):
+            assert fmu.do_step(t, 0.01) == "OK"
+            t += 0.01
+        assert fmu.get("x") < 0.03 and len(calls) > moving + 1
+        # going back to the state taken at rest continues as the first time did
+        assert fmu.set_state(state) == "OK"
+        fmu.free_state(state)
+        assert fmu.get("phase") == 3 and fmu.get("x") == 0.03

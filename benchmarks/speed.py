@@ -1,0 +1,365 @@
+"""What the valve FMU costs, and how far each cost is from its limit: one table.
+
+    .venv/bin/python benchmarks/speed.py --fmu valve.fmu [--compare OTHER.fmu] [--repeat 3]
+
+Every figure is a median of ``--repeat`` runs, and every ratio is measured side by side
+in this run (figures move with the machine's load; ratios much less):
+
+1. The reference openings (4 mm, 2 mm; the reference command-pressure history held over
+   communication steps of 1e-4 s and 1e-3 s) at the default internal step against the
+   paper's h = 5e-6 s: the FMU's own time in ``fmi2DoStep`` (a C host,
+   tests/native/fmi2_host.c, times each call) and end to end through fmpy
+   (``simulate_fmu``), with the largest relative difference of the case's Table 1 and 2
+   figures between the two steps. Target: 1/20 at most, within 0.05 %.
+2. A resting ``doStep`` (seated, command at ambient) against an empty pythonfmu slave's,
+   both through fmpy's ``FMU2Slave.doStep`` (target: 1.5 times at most), and in the C
+   host.
+3. An hour at a 10 ms communication step with ten open-and-close cycles against the ten
+   cycles back to back, on the FMU's own time (target: twice at most).
+4. The cost of a moving ``doStep`` of one RK4 step: the FMU's, the RK4 step's own, and
+   what is left (the overhead: input checks, state snapshot, events, outputs); with
+   ``--compare`` the same for another build (e.g. an earlier commit's), side by side.
+5. Parameter studies: cases per second serially and on 2 local workers
+   (``study_throughput.measure``).
+6. The limit: the same RK4 and events compiled with numba (``compiled_limit``; install
+   numba to measure it), for the 4 mm and 2 mm openings at the default step.
+
+Not a test: it prints figures. It takes a few minutes.
+"""
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path[:0] = [str(ROOT / "src"), str(HERE)]
+
+from valve_tools import fmu_run, native  # noqa: E402  (fmu_run imports no valve_model)
+
+PAPER_STEP = 5e-6
+ORIFICES = {"4mm": 4e-3, "2mm": 2e-3}
+EMPTY_SLAVE = '''
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+
+
+class EmptySlave(Fmi2Slave):
+    """Does nothing: the cost of pythonfmu's own doStep."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.u = self.y = 0.0
+        self.register_variable(Real("u", causality=Fmi2Causality.input,
+                                    variability=Fmi2Variability.continuous))
+        self.register_variable(Real("y", causality=Fmi2Causality.output,
+                                    variability=Fmi2Variability.continuous))
+
+    def do_step(self, current_time, step_size):
+        return True
+'''
+
+# Per-call cost through fmpy's FMU2Slave, in a process of its own (run with -I -c).
+FMPY_CALLS = r'''
+import json, sys, time
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path, identifier, kind, vr_command = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
+md = read_model_description(path, validate=False)
+names = {v.name: v.valueReference for v in md.modelVariables}
+slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=identifier,
+                  instanceName="bench")
+slave.instantiate()
+
+
+def start():
+    slave.setupExperiment(startTime=0.0)
+    if kind == "moving":  # no oil, a long internal step: one RK4 step per 1 us doStep
+        slave.setReal([names["x_air"], names["h"]], [0.5, 1e-3])
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    if kind == "moving":
+        slave.setReal([vr_command], [30e5])
+
+
+n, h = (3000, 1e-6) if kind == "moving" else (20000, 0.01)  # 3 ms: it moves all along
+best = []
+for _ in range(5):
+    start()
+    t, started = 0.0, time.perf_counter()
+    for _ in range(n):
+        slave.doStep(t, h)
+        t += h
+    best.append((time.perf_counter() - started) / n)
+    slave.reset()
+print(json.dumps(min(best)))
+'''
+
+
+def median(values):
+    return statistics.median(values)
+
+
+class CHost:
+    """tests/native/fmi2_host.c, compiled here, running the FMU from an extraction."""
+
+    def __init__(self, fmu, folder):
+        from fmpy import read_model_description
+        md = read_model_description(str(fmu))
+        self.guid, self.vrs = md.guid, {v.name: v.valueReference for v in md.modelVariables}
+        self.extracted = folder / f"x-{Path(fmu).stem}"
+        zipfile.ZipFile(fmu).extractall(self.extracted)
+        self.program = native.compile_program(ROOT / "tests" / "native" / "fmi2_host.c",
+                                              folder / "fmi2_host")
+        self.uri = (self.extracted / "resources").as_uri()
+
+    def run(self, lines):
+        proc = subprocess.run([str(self.program),
+                               str(self.extracted / "binaries" / "linux64" / "PoppetValve.so")],
+                              input="\n".join(lines) + "\n", capture_output=True, text=True,
+                              env={"PATH": "/usr/bin:/bin"}, check=True)
+        if " ERROR" in proc.stdout or " FATAL" in proc.stdout:
+            raise RuntimeError("the C host saw errors:\n" + proc.stdout[-3000:])
+        return proc.stdout
+
+    def start(self, **parameters):
+        return ([f"instantiate bench {self.guid} {self.uri} 0", "setup 0"]
+                + [f"set_real {self.vrs[n]} {v!r}" for n, v in parameters.items()]
+                + ["enter", "exit"])
+
+    @staticmethod
+    def step_time(stdout):
+        return float([line for line in stdout.splitlines()
+                      if line.startswith("step_time")][-1].split()[1])
+
+
+# --- 1. the reference openings -------------------------------------------------------------
+def _opening_lines(host, d_orifice, h, comm, stop=1.0):
+    table = fmu_run.input_table(str(fmu_run.REFERENCE_CSV), 5e5, stop, comm)
+    grid = fmu_run.communication_grid(stop, comm)
+    held = fmu_run.held_values(table, "p_command", grid)
+    lines = host.start(d_orifice=d_orifice, **({} if h is None else {"h": h}))
+    v = host.vrs
+    for k in range(grid.size - 1):
+        lines += [f"set_real {v['p_command']} {float(held[k])!r}", f"advance {comm!r}",
+                  f"get_real {v['x']} {v['v']} {v['x_max']}", f"get_integer {v['phase']}"]
+    return lines + ["step_time"], grid, held
+
+
+def _figures(stdout, grid, held):
+    from valve_tools.metrics import Trajectory, measure_opening  # imports valve_model
+    reals = [[float(x) for x in line.split()[2:]] for line in stdout.splitlines()
+             if line.startswith("get_real OK")]
+    phase = [int(line.split()[2]) for line in stdout.splitlines()
+             if line.startswith("get_integer OK")]
+    reals = np.array([[0.0, 0.0, 0.0]] + reals)
+    traj = Trajectory(time=grid, x=reals[:, 0], v=reals[:, 1], phase=np.array([0] + phase),
+                      p_command=held, p_upstream=np.full(grid.size, 5e5), p_ambient=1e5,
+                      x_air=15e-3, x_stroke=30e-3, x_max=reals[:, 2])
+    fig = measure_opening(traj)
+    return {"crack": fig.crack_pressure, "duration": fig.duration,
+            "rate1": fig.rate_end_phase1, "rate2": fig.rate_phase2}
+
+
+def openings(host, fmu, repeat):
+    rows = []
+    for case, diameter in ORIFICES.items():
+        for comm in (1e-4, 1e-3):
+            cost, figures = {}, {}
+            for label, h in (("default", None), ("paper", PAPER_STEP)):
+                lines, grid, held = _opening_lines(host, diameter, h, comm)
+                outs = [host.run(lines) for _ in range(repeat)]
+                cost[label] = median([host.step_time(out) for out in outs])
+                figures[label] = _figures(outs[0], grid, held)
+                walls = []
+                for _ in range(repeat):
+                    traj = fmu_run.simulate(fmu, str(fmu_run.REFERENCE_CSV), stop_time=1.0,
+                                            output_interval=comm, fresh_process=True,
+                                            start_values={"d_orifice": diameter,
+                                                          **({} if h is None else {"h": h})})
+                    walls.append(traj.extra["wall_time"])
+                cost[label + " fmpy"] = median(walls)
+            accuracy = max(abs(figures["default"][k] - figures["paper"][k])
+                           / abs(figures["paper"][k]) for k in figures["paper"])
+            rows.append((f"{case} opening, comm {comm:g} s", cost, accuracy))
+    return rows
+
+
+# --- 2. resting, 4. moving overhead ----------------------------------------------------------
+def fmpy_per_call(fmu, identifier, kind, vr_command):
+    proc = subprocess.run([sys.executable, "-I", "-c", FMPY_CALLS, str(fmu), identifier, kind,
+                           str(vr_command)], capture_output=True, text=True, check=True)
+    return json.loads(proc.stdout.splitlines()[-1])
+
+
+def empty_slave_fmu(folder):
+    script = folder / "EmptySlave.py"
+    script.write_text(EMPTY_SLAVE, encoding="utf-8")
+    subprocess.run([sys.executable, "-c", "from pythonfmu.builder import FmuBuilder; "
+                    f"FmuBuilder.build_FMU({str(script)!r}, dest={str(folder)!r})"],
+                   check=True, capture_output=True, cwd=folder)
+    return folder / "EmptySlave.fmu"
+
+
+def rk4_step_cost():
+    """One RK4 step of the model's air phase, called directly (no FMU, no bookkeeping)."""
+    import timeit
+
+    from valve_model.integrator import rk4_step
+    inv_m, k, force = 1.0 / 4.17, 77_000.0, 1e4
+
+    def accel(t, x, v):  # Eq. (14) as the model's closure computes it, c = 0
+        return (force - k * x - 0.0 * v * abs(v) - 38.0) * inv_m
+    n = 20000
+    return min(timeit.repeat(lambda: rk4_step(accel, 0.0, 0.01, 1.0, 1e-6), number=n,
+                             repeat=5)) / n
+
+
+def resting_in_c_host(host, n=100000):
+    lines = host.start() + ["advance 0.01"] * n + ["step_time"]
+    return host.step_time(host.run(lines)) / n
+
+
+# --- 3. an hour with ten cycles ------------------------------------------------------------------
+def cycles_lines(host, total, starts, dt=0.01, open_time=0.6):
+    opens = {round(c / dt) for c in starts}
+    closes = {round(c / dt) + round(open_time / dt) for c in starts}
+    lines, command = host.start(), 1e5
+    for k in range(round(total / dt)):
+        command = 30e5 if k in opens else (1e5 if k in closes else command)
+        lines += [f"set_real {host.vrs['p_command']} {command!r}", f"advance {dt!r}",
+                  f"get_real {host.vrs['x']}"]
+    return lines + ["step_time"]
+
+
+def hour_against_cycles(host, repeat):
+    back_to_back = cycles_lines(host, 12.0, [1.2 * i for i in range(10)])
+    hour = cycles_lines(host, 3600.0, [360.0 * i for i in range(10)])
+    return (median([host.step_time(host.run(back_to_back)) for _ in range(repeat)]),
+            median([host.step_time(host.run(hour)) for _ in range(repeat)]))
+
+
+# --- 6. the limit ----------------------------------------------------------------------------------
+def compiled(repeat):
+    from compiled_limit import compiled_opening
+    from valve_model import ValveParameters
+    from valve_model.motion import STIFFNESS_LIMIT
+
+    from valve_tools import plain
+    from valve_tools.metrics import measure_opening
+    opening = compiled_opening()
+    if opening is None:
+        return None
+    comm, stop = 1e-4, 1.0
+    table = fmu_run.input_table(str(fmu_run.REFERENCE_CSV), 5e5, stop, comm)
+    grid = fmu_run.communication_grid(stop, comm)
+    held = fmu_run.held_values(table, "p_command", grid)
+    rows = []
+    for case, diameter in ORIFICES.items():
+        p = ValveParameters.reference().with_changes(d_orifice=diameter)
+        forces = (p.A_piston * (held - p.p_ambient) - p.A_poppet * (5e5 - p.p_ambient)
+                  - p.m * p.g - p.k * p.x_c)
+        args = (forces[:-1].copy(), comm, p.k, p.f, 1.0 / p.m, p.h, p.x_air, p.x_stroke,
+                p.c_oil, STIFFNESS_LIMIT)
+        opening(*args)  # compile
+        times = []
+        for _ in range(repeat):
+            started = time.perf_counter()
+            t_open, t_full = opening(*args)
+            times.append(time.perf_counter() - started)
+        lookup = dict(zip(grid.tolist(), held.tolist()))
+        traj, _ = plain.run_sampled(p, lookup.__getitem__, 5e5, stop, comm)
+        python = measure_opening(traj).duration
+        rows.append((case, median(times), abs((t_full - t_open) - python) / python))
+    return rows
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"))
+    parser.add_argument("--compare", help="another build of the valve FMU, measured beside it")
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--no-studies", action="store_true", help="skip section 5")
+    args = parser.parse_args(argv)
+    out = []
+
+    def say(line=""):
+        out.append(line)
+        print(line, flush=True)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        host = CHost(Path(args.fmu), tmp)
+        say(f"valve FMU {args.fmu}; median of {args.repeat} runs; ratios side by side")
+        say()
+        say(f"{'case':<34} {'default':>10} {'h=5e-6':>10} {'ratio':>7} {'accuracy':>9}")
+        say("-" * 74)
+        opening_rows = openings(host, args.fmu, args.repeat)
+        for label, cost, accuracy in opening_rows:
+            say(f"{label + ', FMU doStep':<34} {cost['default']:9.4f}s {cost['paper']:9.4f}s "
+                f"{cost['default'] / cost['paper']:7.3f} {accuracy:9.1e}")
+            say(f"{label + ', fmpy end to end':<34} {cost['default fmpy']:9.4f}s "
+                f"{cost['paper fmpy']:9.4f}s {cost['default fmpy'] / cost['paper fmpy']:7.3f}")
+        say("  (target: ratio <= 0.05 with every figure within 5e-4)")
+        say()
+
+        vr_command = host.vrs["p_command"]
+        empty = empty_slave_fmu(tmp)
+        rest = median([fmpy_per_call(args.fmu, "PoppetValve", "resting", vr_command)
+                       for _ in range(args.repeat)])
+        rest_empty = median([fmpy_per_call(empty, "EmptySlave", "resting", 0)
+                             for _ in range(args.repeat)])
+        say(f"{'resting doStep through fmpy':<34} {rest * 1e6:8.2f}us {rest_empty * 1e6:8.2f}us "
+            f"{rest / rest_empty:7.2f}  (empty pythonfmu slave; target <= 1.5)")
+        say(f"{'resting doStep in the C host':<34} {resting_in_c_host(host) * 1e9:8.1f}ns "
+            f"  (completed by the native front, no call into Python)")
+        b2b, hour = hour_against_cycles(host, args.repeat)
+        say(f"{'an hour with 10 cycles, 10 ms':<34} {hour:9.4f}s {b2b:9.4f}s {hour / b2b:7.2f}"
+            f"  (10 cycles back to back; target <= 2)")
+        say()
+
+        rk4 = rk4_step_cost()
+        builds = [("this build", args.fmu)] + ([("compared build", args.compare)]
+                                               if args.compare else [])
+        for label, fmu in builds:
+            moving = median([fmpy_per_call(fmu, "PoppetValve", "moving", vr_command)
+                             for _ in range(args.repeat)])
+            say(f"{'moving doStep, 1 RK4 step: ' + label:<34} {moving * 1e6:8.2f}us; RK4 step "
+                f"{rk4 * 1e6:.2f}us, pythonfmu+fmpy call {rest_empty * 1e6:.2f}us, the FMU's "
+                f"overhead {(moving - rk4 - rest_empty) * 1e6:.2f}us")
+        say()
+
+        if not args.no_studies:
+            from study_throughput import measure, table3_cases
+            from valve_tools.study import DEFAULT_CSV, STUDY_INTERVAL
+            cases = table3_cases(args.fmu, 24)
+            options = {"command_csv": str(DEFAULT_CSV), "output_interval": STUDY_INTERVAL}
+            serial = measure("serial", args.fmu, cases, 0, **options)
+            two = measure("2 workers", args.fmu, cases, 2, **options)
+            say(f"{'study, 24 cases: serial':<34} {serial['rate']:8.2f}/s")
+            say(f"{'study, 24 cases: 2 local workers':<34} {two['rate']:8.2f}/s "
+                f"speed-up {two['rate'] / serial['rate']:.2f}")
+            say()
+
+        limit = compiled(args.repeat)
+        if limit is None:
+            say("the compiled limit: numba is not installed (pip install numba)")
+        else:
+            fmu_cost = {label.split()[0]: cost["default"] for label, cost, _ in opening_rows
+                        if "comm 0.0001" in label}
+            for case, seconds, difference in limit:
+                say(f"{case + ' opening compiled (numba)':<34} {seconds * 1e3:8.3f}ms  "
+                    f"the FMU's doStep time is {fmu_cost[case] / seconds:.0f} times this "
+                    f"(comm 1e-4 s); durations differ by {difference:.1e}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
