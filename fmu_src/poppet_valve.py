@@ -8,13 +8,19 @@ to ``modelDescription.xml`` after the build by ``valve_tools.fmu_description``.
 
 Interface
 ---------
-- inputs (Real, continuous, absolute Pa): ``p_command`` (start p_ambient), ``p_upstream``
-  (start 5e5);
-- outputs, computed in ``doStep`` only: ``x`` (m), ``v`` (m/s), ``phase`` (Integer:
-  0 seated, 1 air-controlled, 2 oil-controlled, 3 fully open), ``opening`` (x / x_stroke),
-  ``x_max`` (m, the largest displacement so far);
-- parameters (Real, fixed): ``m k x_c f A_piston A_poppet A_stem A_piston1 d_orifice C_d
-  rho_oil x_air x_stroke p_ambient g h``; calculated parameter ``c_oil`` (Eq. 8).
+- parameters (``valve_model.SPECS``): what a designer sets (diameters, spring, oil, ...);
+  ``d_orifice`` (an actuated orifice) and the liquid inventory ``x_air``,
+  ``oil_thickness``, ``layer2_thickness`` are tunable: the orifice changes at the next step, the inventory when the
+  poppet is seated (set while it is not, it waits, with a warning, until it is);
+- calculated parameters (``valve_model.CALCULATED``): areas, damping coefficients, the
+  crack pressure;
+- inputs (absolute Pa): ``p_command`` (until the host sets it, the FMU applies the
+  reference command-pressure history, so that a bare ``fmpy simulate`` shows the paper's
+  opening; from the first set on, the host's value and only it), ``p_upstream``;
+- outputs (``valve_model.OUTPUT_SPECS``): the state, the flow area and coefficients, the
+  oil pressure and flow, the forces, the events, computed from the model's state when the
+  host first reads one after a step (``ValveModel.readout``), so a host pays for what it
+  reads.
 
 How a refusal reaches the host
 ------------------------------
@@ -54,46 +60,42 @@ own code (Python caches modules by name); in the source tree they are top-level 
 """
 
 import math
+import weakref
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
 try:  # never raise while pythonfmu's binary loads this module: that crashes the host
     if __package__:  # inside the FMU: the model bundled beside this module
-        from .valve_model import (EVENT_DESCRIPTIONS, INPUT_SPECS, SEATED, SPECS,
-                                  STANDARD_UPSTREAM_PRESSURE, ValveModel, ValveParameters)
+        from .valve_model import (CALCULATED, EVENT_DESCRIPTIONS, INPUT_SPECS, INVENTORY,
+                                  OUTPUT_SPECS, SEATED, SPECS, STANDARD_UPSTREAM_PRESSURE,
+                                  ValveModel, ValveParameters, load_calibration,
+                                  reference_history)
     else:  # the source tree
-        from valve_model import (EVENT_DESCRIPTIONS, INPUT_SPECS, SEATED, SPECS,
-                                 STANDARD_UPSTREAM_PRESSURE, ValveModel, ValveParameters)
-    # This build's defaults, read once: its extraction folder may be deleted later while
-    # the process keeps the module.
-    _DEFAULTS = ValveParameters.reference().as_dict()
+        from valve_model import (CALCULATED, EVENT_DESCRIPTIONS, INPUT_SPECS, INVENTORY,
+                                 OUTPUT_SPECS, SEATED, SPECS, STANDARD_UPSTREAM_PRESSURE,
+                                 ValveModel, ValveParameters, load_calibration,
+                                 reference_history)
+    # This build's defaults and reference command history, read once: its extraction
+    # folder may be deleted later while the process keeps the module.
+    _CALIBRATION = load_calibration()
+    _DEFAULTS = ValveParameters.reference(_CALIBRATION).as_dict()
+    _REFERENCE_COMMAND = reference_history(_CALIBRATION)
     _LOAD_ERROR = None
 except Exception as _exc:  # reported by every instance, see PoppetValve.__init__
     _LOAD_ERROR = f"the valve model cannot be loaded: {_exc!r}"
-    SPECS, INPUT_SPECS, _DEFAULTS = {}, {}, {}
+    SPECS, INPUT_SPECS, CALCULATED, OUTPUT_SPECS, _DEFAULTS = {}, {}, {}, {}, {}
 
-PARAMETER_NAMES = tuple(SPECS)
 INPUT_NAMES = ("p_command", "p_upstream")
-OUTPUT_DESCRIPTIONS = {
-    "x": "Displacement of the poppet from the seat",
-    "v": "Velocity of the poppet (opening positive)",
-    "phase": "Phase: 0 seated, 1 air-controlled, 2 oil-controlled, 3 fully open",
-    "opening": "Relative opening x / x_stroke",
-    "x_max": "Largest displacement reached so far (peak hold: shows an arrival at full "
-             "stroke even when the poppet leaves the collar within the same step)",
-}
-C_OIL_DESCRIPTION = ("Quadratic damping coefficient of the oil phase (Eq. 8), "
-                     "rho_oil A_piston1 / 2 ((A_piston - A_stem) / (C_d A_or))^2")
 EVENTS = "logEvents"
 #: Private to the native front (never shown to the host): "I rest". After a step that
 #: leaves the model resting under the held inputs, the front completes the next steps
 #: itself, without calling this class, until a value is set to something new; before any
 #: call that reads or changes the state it hands the elapsed time over in one step. The
-#: contract this relies on: while the model rests, no output depends on time, and setting
-#: a variable to the value it has changes nothing.
+#: contract this relies on: while the model rests under held inputs, no output depends on
+#: time, and setting a variable to the value it has changes nothing.
 REST = "valveFrontRest"
-_STATE_VERSION = 2
+_STATE_VERSION = 3
 #: Relative tolerance on a doStep's start time against the FMU's time.
 TIME_TOLERANCE = 1e-9
 
@@ -117,10 +119,14 @@ class PoppetValve(Fmi2Slave):
         super().__init__(**kwargs)
         self._error = _LOAD_ERROR  # the first fmi2Error: without the front, doStep refuses
         self._params = dict(_DEFAULTS)
+        self._valve = None       # ValveParameters of self._params, built when needed
+        self._pending = {}       # inventory set while the poppet was not seated
         self._inputs = {"p_command": self._params.get("p_ambient", math.nan),
                         "p_upstream": STANDARD_UPSTREAM_PRESSURE if _DEFAULTS else math.nan}
+        self._command_set = False  # the host has set p_command: only its value counts
         self._refused = {}  # input name -> why its last value was refused
-        self._outputs = {"x": 0.0, "v": 0.0, "phase": 0, "opening": 0.0, "x_max": 0.0}
+        self._readout = None  # the outputs, computed when first read after a change
+        self._held = None     # (p_command, p_upstream) applied at the end of the last step
         self._start_time = 0.0
         self._model = None   # built at the end of initialization
         self._rest_told = False  # the front was told that the model rests (REST)
@@ -128,55 +134,112 @@ class PoppetValve(Fmi2Slave):
             self.log(_LOAD_ERROR, Fmi2Status.error)
             return
 
-        for name in PARAMETER_NAMES:
+        for name, spec in SPECS.items():
+            self.register_variable((Integer if spec.integer else Real)(
+                name, causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.tunable if spec.tunable else Fmi2Variability.fixed,
+                description=spec.description, getter=self._getter(self._params, name),
+                setter=self._parameter_setter(name)))
+        for name, calculated in CALCULATED.items():
             self.register_variable(Real(
-                name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-                description=SPECS[name].description,
-                getter=self._getter(self._params, name), setter=self._parameter_setter(name)))
-        self.register_variable(Real(
-            "c_oil", causality=Fmi2Causality.calculatedParameter,
-            variability=Fmi2Variability.fixed, description=C_OIL_DESCRIPTION,
-            getter=self._c_oil, setter=self._read_only_setter("c_oil")))
+                name, causality=Fmi2Causality.calculatedParameter,
+                variability=(Fmi2Variability.tunable if calculated.tunable
+                             else Fmi2Variability.fixed),
+                description=calculated.description, getter=self._calculated(name),
+                setter=self._read_only_setter(name)))
         for name in INPUT_NAMES:
             self.register_variable(Real(
                 name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
                 description=INPUT_SPECS[name].description,
                 getter=self._getter(self._inputs, name), setter=self._input_setter(name)))
-        for name, text in OUTPUT_DESCRIPTIONS.items():
-            kind = Integer if name == "phase" else Real
-            variability = Fmi2Variability.discrete if name == "phase" else Fmi2Variability.continuous
-            self.register_variable(kind(
-                name, causality=Fmi2Causality.output, variability=variability, description=text,
-                getter=self._getter(self._outputs, name), setter=self._read_only_setter(name)))
+        for name, spec in OUTPUT_SPECS.items():
+            self.register_variable((Integer if spec.integer else Real)(
+                name, causality=Fmi2Causality.output,
+                variability=(Fmi2Variability.discrete if spec.integer
+                             else Fmi2Variability.continuous),
+                description=spec.description, getter=self._output(name),
+                setter=self._read_only_setter(name)))
 
     # --- variable access (never raises) ------------------------------------------------------
     @staticmethod
     def _getter(store, name):
         return lambda: store[name]
 
+    def _valve_parameters(self):
+        """ValveParameters of the present values (ValueError if they do not fit together)."""
+        if self._valve is None:
+            self._valve = ValveParameters(**self._params)
+        return self._valve
+
+    def _calculated(self, name):
+        self = weakref.proxy(self)  # no reference cycle: pythonfmu frees an instance at once
+        def getter():
+            try:
+                return getattr(self._valve_parameters(), name)
+            except ValueError as exc:
+                self._refuse(f"{name} cannot be computed: {exc}")
+                return math.nan
+        return getter
+
+    def _output(self, name):
+        self = weakref.proxy(self)  # no reference cycle: pythonfmu frees an instance at once
+        def getter():
+            if self._readout is None:
+                try:
+                    model = self._model or ValveModel(self._valve_parameters(),
+                                                      t0=self._start_time)
+                    held = self._held or (self._command_now(model.t),
+                                          self._inputs["p_upstream"])
+                    self._readout = model.readout(*held)
+                except ValueError as exc:
+                    self._refuse(f"{name} cannot be computed: {exc}")
+                    return math.nan
+            return self._readout[name]
+        return getter
+
+    def _command_now(self, t):
+        return self._inputs["p_command"] if self._command_set else _REFERENCE_COMMAND(t)
+
     def _parameter_setter(self, name):
+        self = weakref.proxy(self)  # no reference cycle: pythonfmu frees an instance at once
         spec = SPECS[name]
 
         def setter(value):
             present = self._params[name]
-            if self._model is not None:  # fixed: settable only until initialization ends
-                if _as_float(value) == present:
-                    return
+            if _as_float(value) == present:
+                return  # its present value: changes nothing, before or after initialization
+            if self._model is not None and not spec.tunable:
                 self._refuse(f"{name} is a fixed parameter: it can be set only before "
                              f"fmi2ExitInitializationMode ({value!r} refused, it stays "
                              f"{present!r} {spec.unit}); use fmi2Reset to start again")
                 return
-            try:
-                self._params[name] = spec.check(value)
+            model = self._model
+            try:  # before initialization the values are checked together at its end
+                new = spec.check(value)
+                valve = None if model is None else ValveParameters(**dict(self._params,
+                                                                          **{name: new}))
             except ValueError as exc:
                 self._refuse(f"invalid parameter: {exc} (it stays {present!r} {spec.unit})")
+                return
+            if model is not None and name in INVENTORY and model.phase != SEATED:
+                self._pending[name] = new
+                self.log(f"{name} = {new!r} {spec.unit} set while the poppet is not seated (x = "
+                         f"{model.x!r} m): it takes effect when the poppet is next seated",
+                         Fmi2Status.warning)
+                return
+            self._params[name], self._valve, self._readout = new, valve, None
+            self._pending.pop(name, None)
+            if model is not None:
+                model.retune(valve)
         return setter
 
     def _input_setter(self, name):
+        self = weakref.proxy(self)  # no reference cycle: pythonfmu frees an instance at once
         spec = INPUT_SPECS[name]
 
         def setter(value):
-            self._rest_told = False  # a new value: the front steps through here again
+            if name == "p_command":
+                self._command_set = True  # from now on the host's value, and only it
             try:
                 self._inputs[name] = spec.check(value)
             except ValueError as exc:
@@ -185,9 +248,12 @@ class PoppetValve(Fmi2Slave):
                          f"valid {name} is set", Fmi2Status.discard)
             else:
                 self._refused.pop(name, None)
+                if self._model is None:
+                    self._readout = None  # initialization: the outputs follow the inputs
         return setter
 
     def _read_only_setter(self, name):
+        self = weakref.proxy(self)  # no reference cycle: pythonfmu frees an instance at once
         def setter(value):
             self._refuse(f"{name} is not settable (value {value!r} refused)")
         return setter
@@ -236,15 +302,6 @@ class PoppetValve(Fmi2Slave):
     def set_string(self, vrs, values):
         self._set(vrs, values, String)
 
-    def _c_oil(self):
-        if self._model is not None:
-            return self._model.params.c_oil
-        try:
-            return ValveParameters(**self._params).c_oil
-        except Exception as exc:
-            self._refuse(f"c_oil cannot be computed: {exc}")
-            return math.nan
-
     # --- FMI life cycle -----------------------------------------------------------------------
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._start_time = _as_float(start_time)
@@ -253,15 +310,13 @@ class PoppetValve(Fmi2Slave):
         if self._model is not None or self._error is not None:
             return
         try:
-            params = ValveParameters(**self._params)
             if not math.isfinite(self._start_time):
                 raise ValueError(f"start time = {self._start_time!r} s is not finite")
-            model = ValveModel(params, t0=self._start_time)
+            model = ValveModel(self._valve_parameters(), t0=self._start_time)
         except Exception as exc:  # an escaping exception would be fmi2Fatal
             self._refuse(f"invalid parameters: {exc}")
             return
-        self._model = model
-        self._publish()
+        self._model, self._readout = model, None
 
     def do_step(self, current_time, step_size):
         model, inputs = self._model, self._inputs
@@ -270,24 +325,45 @@ class PoppetValve(Fmi2Slave):
         if abs(current_time - model.t) > TIME_TOLERANCE * max(1.0, abs(model.t)):
             return self._refuse_step(f"doStep from t = {current_time!r} s, but the FMU is at "
                                      f"t = {model.t!r} s (use fmi2SetFMUstate to go back)")
-        p_command, p_upstream = inputs["p_command"], inputs["p_upstream"]
+        p_command = inputs["p_command"] if self._command_set else _REFERENCE_COMMAND
+        p_upstream = inputs["p_upstream"]
         n_events, steady = len(model.events), model.rests_under(p_command, p_upstream)
         try:  # at rest under unchanged inputs this costs no integration (ValveModel.advance)
             moved = model.advance(current_time + step_size, p_command, p_upstream)
         except Exception as exc:  # the model state is unchanged (ValveModel.advance)
             return self._refuse_step(f"doStep from t = {current_time!r} s over {step_size!r} s "
                                      f"refused: {exc}")
+        held = (p_command(model.t) if callable(p_command) else p_command, p_upstream)
+        if moved or held != self._held:  # the outputs change: computed again when read
+            self._held, self._readout = held, None
         if moved:
-            self._publish()
             if len(model.events) != n_events:
                 self._log_events(n_events)
+            if self._pending and model.phase == SEATED:
+                self._apply_pending()
+        if steady:  # a second step at rest under the same inputs: the front may step alone
+            if not self._rest_told:  # (inputs that change at every step never get here)
+                self.log("resting", Fmi2Status.ok, REST)
+                self._rest_told = True
+        else:
             self._rest_told = False
-        if steady and not self._rest_told:
-            # a second step at rest under the same inputs: the front may step alone now
-            # (inputs that change at every step, a rising command, never get here)
-            self.log("resting", Fmi2Status.ok, REST)
-            self._rest_told = True
         return True
+
+    def _apply_pending(self):
+        """The liquid inventory set while the poppet was open, now that it is seated."""
+        changes, self._pending = self._pending, {}
+        try:
+            valve = ValveParameters(**dict(self._params, **changes))
+        except ValueError as exc:
+            self._refuse(f"the inventory set while the poppet was open cannot take effect: "
+                         f"{exc}")
+            return
+        self._params.update(changes)
+        self._valve, self._readout = valve, None
+        self._model.retune(valve)
+        self.log(f"t = {self._model.t:.9g} s: seated, the liquid inventory set earlier takes "
+                 f"effect ({', '.join(f'{k} = {v!r}' for k, v in changes.items())})",
+                 Fmi2Status.ok, EVENTS)
 
     def _why_no_step(self, current_time):
         if self._model is None:
@@ -297,11 +373,6 @@ class PoppetValve(Fmi2Slave):
         why = "; ".join(self._refused.values())
         return (f"doStep at t = {current_time!r} s refused: an input was refused and no valid "
                 f"value has been set since ({why})")
-
-    def _publish(self):
-        model, out = self._model, self._outputs
-        out["x"], out["v"], out["phase"], out["opening"], out["x_max"] = (
-            model.x, model.v, int(model.phase), model.opening, model.x_max)
 
     def _log_events(self, first):
         model = self._model
@@ -315,7 +386,9 @@ class PoppetValve(Fmi2Slave):
             "version": _STATE_VERSION,
             "build": __package__ or "source",
             "parameters": dict(self._params),
+            "pending": dict(self._pending),
             "inputs": dict(self._inputs),
+            "command_set": self._command_set,
             "refused": dict(self._refused),
             "start_time": self._start_time,
             "error": self._error,
@@ -329,16 +402,14 @@ class PoppetValve(Fmi2Slave):
             self._refuse(f"fmi2SetFMUstate: the state cannot be restored ({exc}); the FMU "
                          f"kept its previous state", latch=False)
             return
-        params, inputs, refused, start_time, error, model = restored
+        (params, valve, pending, inputs, command_set, refused, start_time, error,
+         model) = restored
         self._params.update(params)  # in place: the getters hold these dicts
         self._inputs.update(inputs)
-        self._refused = refused
+        self._valve, self._pending, self._command_set = valve, pending, command_set
+        self._refused, self._readout, self._held = refused, None, None
         self._start_time, self._model, self._error = start_time, model, error
         self._rest_told = False
-        if model is not None:
-            self._publish()
-        else:
-            self._outputs.update(x=0.0, v=0.0, phase=SEATED, opening=0.0, x_max=0.0)
 
     @staticmethod
     def _fmu_state_from_bytes(state):
@@ -368,14 +439,18 @@ def _checked_fmu_state(state):
     if state.get("version") != _STATE_VERSION or state.get("build") != (__package__ or "source"):
         raise ValueError(f"not a state of this FMU build (version {state.get('version')!r}, "
                          f"build {state.get('build')!r})")
-    for key in ("parameters", "inputs", "refused", "start_time", "error", "model"):
+    for key in ("parameters", "pending", "inputs", "command_set", "refused", "start_time",
+                "error", "model"):
         if key not in state:
             raise ValueError(f"the state has no {key!r}")
-    missing = [n for n in PARAMETER_NAMES if n not in state["parameters"]] + [
+    missing = [n for n in SPECS if n not in state["parameters"]] + [
         n for n in INPUT_NAMES if n not in state["inputs"]]
     if missing:
         raise ValueError(f"the state lacks the values of {missing}")
-    params = {name: SPECS[name].check(state["parameters"][name]) for name in PARAMETER_NAMES}
+    params = {name: spec.check(state["parameters"][name]) for name, spec in SPECS.items()}
+    valve = ValveParameters(**params)
+    pending = {str(k): SPECS[k].check(v) for k, v in dict(state["pending"]).items()
+               if k in INVENTORY}
     inputs = {name: INPUT_SPECS[name].check(state["inputs"][name]) for name in INPUT_NAMES}
     refused = {str(k): str(v) for k, v in dict(state["refused"]).items() if k in INPUT_NAMES}
     start_time = float(state["start_time"])
@@ -386,9 +461,10 @@ def _checked_fmu_state(state):
         raise ValueError(f"error = {error!r} is not a message")
     model = None
     if state["model"] is not None:
-        model = ValveModel(ValveParameters(**params))
+        model = ValveModel(valve)
         model.set_state(state["model"])
-    return params, inputs, refused, start_time, error, model
+    return (params, valve, pending, inputs, bool(state["command_set"]), refused, start_time,
+            error, model)
 
 
 def _as_float(value):

@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from valve_model import (AIR_PHASE, FULL_STROKE, FULLY_OPEN, INPUT_SPECS, LEFT_SEAT, OIL_PHASE,
-                         OIL_REACHED, SEATED, SPECS, FirstOrderRise, ValveParameters,
-                         load_calibration)
+from valve_model import (AIR_PHASE, CALCULATED, FULL_STROKE, FULLY_OPEN, INPUT_SPECS, LEFT_SEAT,
+                         OIL_PHASE, OIL_REACHED, OUTPUT_SPECS, SEATED, SPECS, FirstOrderRise,
+                         ValveParameters, load_calibration)
 from valve_tools import bundle, fmu_run, plain
 from valve_tools.fmu_run import FmuInstance, FmuRunError
 
@@ -83,31 +83,59 @@ def test_description_has_units_bounds_and_exact_defaults(valve_fmu):
     cosim = root.find("CoSimulation").attrib
     assert cosim["canGetAndSetFMUstate"] == cosim["canSerializeFMUstate"] == "true"
     variables = {v.get("name"): v for v in root.find("ModelVariables")}
-    for name, spec in SPECS.items():
+    for name, spec in SPECS.items():  # what a designer sets
         var = variables[name]
-        real = var.find("Real")
-        assert (var.get("causality"), var.get("variability")) == ("parameter", "fixed")
-        assert real.get("unit") == spec.unit and var.get("description") == spec.description
-        assert real.get("displayUnit", "") == spec.display_unit
-        assert (float(real.get("min")), float(real.get("max"))) == (spec.minimum, spec.maximum)
-        assert float(real.get("start")) == getattr(REFERENCE, name)  # round-trip exact
+        element = var.find("Integer" if spec.integer else "Real")
+        assert var.get("causality") == "parameter"
+        assert var.get("variability") == ("tunable" if spec.tunable else "fixed")
+        assert var.get("description") == spec.description
+        if not spec.integer:
+            assert element.get("unit") == spec.unit
+            assert element.get("displayUnit", "") == spec.display_unit
+        assert (float(element.get("min")), float(element.get("max"))) == (spec.minimum,
+                                                                          spec.maximum)
+        assert float(element.get("start")) == getattr(REFERENCE, name)  # round-trip exact
+    assert {n for n, spec in SPECS.items() if spec.tunable} == {
+        "d_orifice", "x_air", "oil_thickness", "layer2_thickness"}
+    for name, calculated in CALCULATED.items():  # what follows from them
+        var = variables[name]
+        assert var.get("causality") == "calculatedParameter"
+        assert var.find("Real").get("unit") == calculated.unit
+        assert var.get("variability") == ("tunable" if calculated.tunable else "fixed")
     for name, spec in INPUT_SPECS.items():
         assert variables[name].get("causality") == "input"
         assert variables[name].find("Real").get("unit") == "Pa"
     assert float(variables["p_command"].find("Real").get("start")) == REFERENCE.p_ambient
     assert float(variables["p_upstream"].find("Real").get("start")) == 5e5
-    assert variables["phase"].find("Integer") is not None
-    assert variables["opening"].find("Real").get("unit") == "1"
+    for name, spec in OUTPUT_SPECS.items():
+        var = variables[name]
+        assert var.get("causality") == "output" and var.get("description") == spec.description
+        element = var.find("Integer" if spec.integer else "Real")
+        assert element is not None and (spec.integer or element.get("unit") == spec.unit)
     assert variables["x_max"].find("Real").get("displayUnit") == "mm"
-    assert variables["c_oil"].get("causality") == "calculatedParameter"
     index = {v.get("name"): str(i) for i, v in enumerate(root.find("ModelVariables"), 1)}
     outputs = root.find("ModelStructure/Outputs")
     assert {u.get("index"): u.get("dependencies") for u in outputs} == {
-        index[n]: "" for n in ("x", "v", "phase", "opening", "x_max")}
-    initial = {u.get("index") for u in root.find("ModelStructure/InitialUnknowns")}
-    assert initial == {index[n] for n in ("x", "v", "phase", "opening", "x_max", "c_oil")}
+        index[n]: "" for n in OUTPUT_SPECS}  # computed in doStep: no direct feed-through
+    initial = {u.get("index"): u.get("dependencies")
+               for u in root.find("ModelStructure/InitialUnknowns")}
+    assert set(initial) == {index[n] for n in list(OUTPUT_SPECS) + list(CALCULATED)}
+    assert initial[index["A_piston1"]] == " ".join(sorted((index["D_piston"],
+                                                           index["D_stem"]), key=int))
     experiment = root.find("DefaultExperiment").attrib
     assert float(experiment["stopTime"]) > 0 and float(experiment["stepSize"]) > 0
+
+
+def test_calculated_parameters_follow_the_designers_values(valve_fmu):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(D_piston=0.1, D_stem=0.05) == "OK"
+        a_piston, a_stem, a_piston1 = fmu.get("A_piston", "A_stem", "A_piston1")
+        assert a_piston == pytest.approx(math.pi / 4 * 0.1 ** 2, rel=1e-15)
+        assert a_piston1 == a_piston - a_stem
+        changed = REFERENCE.with_changes(D_piston=0.1, D_stem=0.05)
+        assert fmu.get("c_oil") == changed.c_oil and fmu.get("p_crack") == changed.p_crack
+        assert fmu.set(d_orifice=2e-3) == "OK"  # tunable: c_oil follows at once
+        assert fmu.get("c_oil") == pytest.approx(16 * changed.c_oil, rel=1e-12)
 
 
 def test_bundle_holds_model_package_without_caches(valve_fmu):
@@ -143,16 +171,22 @@ def fmpy_cli_simulate(fmu, folder, *options):
 def test_fmpy_cli_simulate(valve_fmu, tmp_path):
     from fmpy import read_model_description
     stop = float(read_model_description(str(valve_fmu)).defaultExperiment.stopTime)
-    # without arguments: the default experiment, p_command held at its start (ambient)
+    # without arguments, the command people type first: the default experiment with the
+    # reference command-pressure history, from seated to full stroke
     rows = fmpy_cli_simulate(valve_fmu, tmp_path)
     times = [row["time"] for row in rows]
     assert len(rows) > 10 and times[-1] == pytest.approx(stop, rel=1e-12)
     assert all(a < b for a, b in zip(times, times[1:]))  # no repeated (refused) steps
-    assert all(row["x"] == 0.0 and row["phase"] == SEATED for row in rows)
-    # with the reference command-pressure CSV: a whole opening, to the collar
+    assert rows[0]["x"] == 0.0 and rows[0]["phase"] == SEATED
+    assert rows[-1]["x"] == REFERENCE.x_stroke and rows[-1]["phase"] == FULLY_OPEN
+    assert rows[-1]["duration_opening"] == pytest.approx(0.2216, rel=5e-3)  # Table 1
+    rise = reference_rise()
+    assert all(row["p_command_applied"] == pytest.approx(rise(row["time"]), rel=1e-12)
+               for row in rows[1:])
+    # with the reference command-pressure CSV: the host drives p_command, a whole opening
     command = fmu_run.REFERENCE_CSV
     if not command.is_file():
-        rise, grid = reference_rise(), np.linspace(0.0, stop, 1001)
+        grid = np.linspace(0.0, stop, 1001)
         command = tmp_path / "command.csv"
         np.savetxt(command, np.column_stack([grid, [rise(t) for t in grid]]), delimiter=",",
                    header="time,p_command", comments="", fmt="%.17g")
@@ -160,6 +194,9 @@ def test_fmpy_cli_simulate(valve_fmu, tmp_path):
     assert rows[-1]["time"] == pytest.approx(stop, rel=1e-12)
     assert max(row["x"] for row in rows) == REFERENCE.x_stroke
     assert rows[-1]["x_max"] == REFERENCE.x_stroke and rows[-1]["phase"] == FULLY_OPEN
+    # a host that holds the command at ambient gets exactly that: the valve stays shut
+    rows = fmpy_cli_simulate(valve_fmu, tmp_path, "--start-values", "p_command", "100000")
+    assert all(row["x"] == 0.0 and row["p_command_applied"] == 1e5 for row in rows)
 
 
 # --- agreement with the plain model (fresh process: the bundled valve_model) ---------------

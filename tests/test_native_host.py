@@ -206,12 +206,15 @@ def test_the_status_table_through_the_c_host(host, fmu_folder):
               "set_state", "step 0.01 0.01",                 # a valid state leads on
               "step 5 0.01",                                 # not the FMU's time
               "reset", "setup 0", "enter", "exit",
+              f"set_real {vrs['p_command']} 3e6", "step 0 0.01",
+              f"set_real {vrs['x_air']} 0.01",               # oil added while open: waits
               f"set_string {vrs['m']} 100% sure %s %n",      # '%' in an echoed value
               "null_calls", "free"]
     proc = run_host(host, library, script)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert statuses(proc.stdout, "set_real") == ["ERROR", "DISCARD", "OK", "DISCARD"]
-    assert statuses(proc.stdout, "step") == ["OK", "ERROR", "ERROR", "OK", "ERROR"]
+    assert statuses(proc.stdout, "set_real") == ["ERROR", "DISCARD", "OK", "DISCARD", "OK",
+                                                 "WARNING"]
+    assert statuses(proc.stdout, "step") == ["OK", "ERROR", "ERROR", "OK", "ERROR", "OK"]
     assert statuses(proc.stdout, "set_state") == ["OK"]
     assert statuses(proc.stdout, "set_string") == ["ERROR"]
     assert "null_calls ERROR ERROR ERROR" in proc.stdout

@@ -67,10 +67,10 @@ def test_a_bad_parameter_is_an_error_at_set_real(valve_fmu, name, value, expecte
 def test_inconsistent_parameters_are_an_error_at_exit_initialization(valve_fmu):
     with FmuInstance(valve_fmu) as fmu:
         assert fmu.call("setupExperiment", None, 0.0, None) == "OK"
-        assert fmu.set(A_stem=0.01) == "OK"  # within its own range
-        assert fmu.call("enterInitializationMode") == "OK"
+        assert fmu.set(D_stem=0.1) == "OK"  # within its own range: checked with the others
+        assert fmu.call("enterInitializationMode") == "OK"  # at the end of initialization
         assert fmu.call("exitInitializationMode") == "ERROR"
-        assert "A_stem = 0.01 m2 must be smaller than A_piston" in errors(fmu)[-1]
+        assert "D_stem = 0.1 m must be smaller than D_piston" in errors(fmu)[-1]
         assert in_error_state(fmu)
         assert recovers_by_reset(fmu)
 

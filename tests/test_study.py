@@ -123,8 +123,9 @@ def test_distributed_study_equals_serial_runs_and_reports_a_failure(valve_fmu, c
     assert base.relative["duration"] == 0.0 and x_air.relative["duration"] > 0.0
     crack = base.figures["crack_pressure"]
     assert abs(held_preload.figures["crack_pressure"] - crack) <= CRACK_STEP
-    drop = 0.3 * reference.parameters["k"] * reference.parameters["x_c"] / reference.parameters[
-        "A_piston"]
+    from valve_model.parameters import circle_area
+    drop = 0.3 * reference.parameters["k"] * reference.parameters["x_c"] / circle_area(
+        reference.parameters["D_piston"])
     assert abs(crack - held_xc.figures["crack_pressure"] - drop) <= CRACK_STEP
     assert gauge.case.p_upstream == pytest.approx(3.8e5)
     assert held_xc.relative["crack_pressure"] == pytest.approx(

@@ -7,18 +7,21 @@ reference command-pressure history (``command``). Standard library only, so that
 same package runs inside the FMU and in the Python tooling.
 """
 
-from .command import FirstOrderRise
+from .command import FirstOrderRise, reference_history
 from .integrator import find_root, rk4_step
 from .motion import (AIR_PHASE, EVENT_DESCRIPTIONS, FULL_STROKE, FULLY_OPEN, LEFT_SEAT,
                      OIL_PHASE, OIL_REACHED, PHASE_NAMES, SEATED, ValveModel)
-from .parameters import (CRACK_PRESSURE_GAUGE, DEFAULT_INTERNAL_STEP, INPUT_SPECS, SPECS, STANDARD_AMBIENT_PRESSURE,
+from .parameters import (CALCULATED, CRACK_PRESSURE_GAUGE, DEFAULT_INTERNAL_STEP, INPUT_SPECS,
+                         INVENTORY, OUTPUT_SPECS, SPECS, STANDARD_AMBIENT_PRESSURE,
                          STANDARD_UPSTREAM_PRESSURE, ValveParameters, load_calibration,
                          oil_damping_coefficient, spring_precompression_for_crack)
 
 __all__ = [
-    "AIR_PHASE", "CRACK_PRESSURE_GAUGE", "DEFAULT_INTERNAL_STEP", "EVENT_DESCRIPTIONS", "FULLY_OPEN", "FULL_STROKE",
-    "FirstOrderRise", "INPUT_SPECS", "LEFT_SEAT", "OIL_PHASE", "OIL_REACHED", "PHASE_NAMES", "SEATED", "SPECS",
-    "STANDARD_AMBIENT_PRESSURE", "STANDARD_UPSTREAM_PRESSURE", "ValveModel", "ValveParameters",
-    "find_root", "load_calibration", "oil_damping_coefficient", "rk4_step",
+    "AIR_PHASE", "CALCULATED", "CRACK_PRESSURE_GAUGE", "DEFAULT_INTERNAL_STEP",
+    "EVENT_DESCRIPTIONS", "FULLY_OPEN", "FULL_STROKE", "FirstOrderRise", "INPUT_SPECS",
+    "INVENTORY", "LEFT_SEAT", "OIL_PHASE", "OIL_REACHED", "OUTPUT_SPECS", "PHASE_NAMES",
+    "SEATED", "SPECS", "STANDARD_AMBIENT_PRESSURE", "STANDARD_UPSTREAM_PRESSURE",
+    "ValveModel", "ValveParameters", "find_root", "load_calibration",
+    "oil_damping_coefficient", "reference_history", "rk4_step",
     "spring_precompression_for_crack",
 ]

@@ -50,3 +50,13 @@ class FirstOrderRise:
                              f"([{self.p_initial:g}, {self.p_supply:g}) Pa)")
         return self.t_start - self.tau * math.log(
             (self.p_supply - pressure) / (self.p_supply - self.p_initial))
+
+
+def reference_history(calibration):
+    """The reference command-pressure history of a calibration (``load_calibration()``): a
+    callable p_command(t), absolute Pa, t in s."""
+    curve = dict(calibration["command_pressure"])
+    model = curve.pop("model")
+    if model != "first_order_rise":
+        raise ValueError(f"unknown command-pressure model {model!r}")
+    return FirstOrderRise(**curve)

@@ -23,18 +23,28 @@ _HERE = os.path.dirname(os.path.abspath(__file__))
 CALIBRATION_FILE = os.path.join(_HERE, "reference_calibration.json")
 
 SEAT_DIAMETER = 0.175  # m, paper Fig. 1c (D_seat)
+PORT_DIAMETER = 0.170  # m, paper Fig. 1c (D_in = D_out)
 STANDARD_UPSTREAM_PRESSURE = 5.0e5  # Pa absolute, paper's standard reference
 STANDARD_AMBIENT_PRESSURE = 1.0e5  # Pa absolute (downstream and chamber 3), paper
 CRACK_PRESSURE_GAUGE = 18.32e5  # Pa gauge, paper Table 1 (simulation)
 #: s, the default internal RK4 step: the largest of the accuracy study's steps that keeps
-#: every figure of Tables 1, 2 and 4 within 5e-5 (relative) of the paper's h = 5e-6 s
-#: (``valve-step-study``, docs/internal-step.md; the criterion is 5e-4).
+#: every figure of Tables 1, 2 and 4 within 1e-4 (relative) of the paper's h = 5e-6 s with
+#: one step of headroom (``valve-step-study``, docs/internal-step.md; the criterion is 5e-4).
 DEFAULT_INTERNAL_STEP = 1e-3
+#: Kv (m3/h) of an opening of area A and discharge coefficient C_d: the flow of water
+#: (1000 kg/m3) at a pressure drop of 1 bar (IEC 60534-1), Q = C_d A sqrt(2 dp / rho).
+KV_PER_AREA = 3600.0 * math.sqrt(2.0 * 1e5 / 1000.0)
+KV_PER_CV = 0.865  # Kv = 0.865 Cv (Cv: US gallons per minute at 1 psi)
+INFINITE = float("inf")
 
 
 @dataclass(frozen=True)
 class Spec:
-    """Metadata of one model quantity."""
+    """Metadata of one model quantity: unit, bounds, meaning, source.
+
+    ``tunable``: a parameter that may change between steps (FMI variability "tunable").
+    ``integer``: an integer quantity (an FMI Integer).
+    """
 
     name: str
     unit: str
@@ -43,21 +53,30 @@ class Spec:
     description: str
     source: str
     display_unit: str = ""
+    tunable: bool = False
+    integer: bool = False
 
     def check(self, value):
         """Raise ValueError naming the quantity if ``value`` is not finite or out of range."""
         try:
-            value = float(value)
+            number = float(value)
         except (TypeError, ValueError):
             raise ValueError(f"{self.name} = {value!r} is not a number "
                              f"(allowed: {self.range_text()})") from None
-        if not math.isfinite(value) or not self.minimum <= value <= self.maximum:
-            raise ValueError(f"{self.name} = {value!r} {self.unit} is outside the allowed range "
+        if not math.isfinite(number) or not self.minimum <= number <= self.maximum:
+            unit = "" if self.unit == "1" else " " + self.unit
+            raise ValueError(f"{self.name} = {number!r}{unit} is outside the allowed range "
                              f"{self.range_text()}")
-        return value
+        if self.integer:
+            if number != int(number):
+                raise ValueError(f"{self.name} = {value!r} is not an integer "
+                                 f"(allowed: {self.range_text()})")
+            return int(number)
+        return number
 
     def range_text(self):
-        return f"[{self.minimum:g}, {self.maximum:g}] {self.unit}"
+        unit = "" if self.unit == "1" else " " + self.unit
+        return f"[{self.minimum:g}, {self.maximum:g}]{unit}"
 
 
 _SPECS = (
@@ -67,41 +86,167 @@ _SPECS = (
     Spec("x_c", "m", 0.0, 1.0, "Initial spring compression at the seat (pre-compression)",
          "identified; derived from the crack condition at 18.32 bar gauge", "mm"),
     Spec("f", "N", 0.0, 1e6, "O-ring friction (Coulomb, opposes motion)", "paper (38 N)"),
-    Spec("A_piston", "m2", 1e-6, 1.0, "Piston area on which the command pressure acts",
-         "identified"),
-    Spec("A_poppet", "m2", 0.0, 1.0, "Poppet area on which the upstream pressure acts",
-         "derived: seat diameter 175 mm (paper Fig. 1c), pi/4 D_seat^2"),
-    Spec("A_stem", "m2", 0.0, 1.0, "Cross-sectional area of the valve stem (Eqs. 5, 6, 8)",
-         "identified"),
-    Spec("A_piston1", "m2", 0.0, 1.0, "Piston area on which the oil pressure acts (Eqs. 7-9)",
-         "derived: A_piston - A_stem (the annulus facing chamber 2)"),
-    Spec("d_orifice", "m", 1e-5, 0.1, "Orifice diameter between chamber 2 and chamber 3",
-         "paper (4 mm standard, 2 mm)", "mm"),
+    Spec("D_piston", "m", 1e-3, 1.0, "Piston diameter: the command pressure acts on "
+         "A_piston = pi/4 D_piston^2", "identified (docs/calibration.md)", "mm"),
+    Spec("D_stem", "m", 0.0, 1.0, "Valve stem diameter in chamber 2: A_stem = pi/4 D_stem^2 "
+         "(Eqs. 5, 6, 8)", "identified (docs/calibration.md)", "mm"),
+    Spec("D_seat", "m", 0.0, 1.0, "Seat diameter: the upstream pressure acts on "
+         "A_poppet = pi/4 D_seat^2, and the flow passes the curtain pi D_seat x",
+         "paper (Fig. 1c: 175 mm)", "mm"),
+    Spec("D_port", "m", 1e-3, 1.0, "Inlet port diameter: limits the flow area to "
+         "pi/4 D_port^2", "paper (Fig. 1c: D_in = 170 mm)", "mm"),
+    Spec("d_orifice", "m", 1e-5, 0.1, "Orifice diameter between chamber 2 and chamber 3 "
+         "(tunable: an actuated orifice)", "paper (4 mm standard, 2 mm)", "mm", tunable=True),
     Spec("C_d", "1", 1e-3, 1.0, "Orifice discharge coefficient", "paper (0.9)"),
-    Spec("rho_oil", "kg/m3", 0.0, 2e4, "Oil density", "paper (1960 kg/m3)"),
+    Spec("rho_oil", "kg/m3", 0.0, 2e4, "Density of the liquid (layer 1) below the air: the "
+         "paper's oil", "paper (1960 kg/m3)"),
     Spec("x_air", "m", 0.0, 1.0,
-         "Initial air-column length: displacement at which oil reaches the orifice "
-         "(x_air >= x_stroke: no oil)", "paper (15 mm)", "mm"),
+         "Initial air-column length: displacement at which the liquid reaches the orifice "
+         "(x_air >= x_stroke: no liquid; tunable: takes effect while the poppet is seated)",
+         "paper (15 mm)", "mm", tunable=True),
+    Spec("n_layers", "1", 1, 3, "Immiscible liquid layers below the air, from the top: "
+         "1 is the paper's oil; 2 or 3 add layers of densities rho_layer2, rho_layer3",
+         "paper's future work (1: the paper's case)", integer=True),
+    Spec("oil_thickness", "m", 0.0, 1.0, "Thickness of layer 1 when n_layers >= 2 (tunable "
+         "while seated); the last layer fills the rest of chamber 2",
+         "chosen (unused by default)", "mm", tunable=True),
+    Spec("rho_layer2", "kg/m3", 0.0, 2e4, "Density of layer 2 (n_layers >= 2)",
+         "chosen (unused by default)"),
+    Spec("layer2_thickness", "m", 0.0, 1.0, "Thickness of layer 2 when n_layers = 3 (tunable "
+         "while seated)", "chosen (unused by default)", "mm", tunable=True),
+    Spec("rho_layer3", "kg/m3", 0.0, 2e4, "Density of layer 3 (n_layers = 3)",
+         "chosen (unused by default)"),
     Spec("x_stroke", "m", 1e-4, 1.0, "Piston stroke to full opening (collar)", "paper (30 mm)",
          "mm"),
     Spec("p_ambient", "Pa", 0.0, 1e8, "Ambient pressure (downstream side, chamber 3), absolute",
          "paper (1 bar)", "bar"),
+    Spec("p_vapour", "Pa", 0.0, 1e8, "Pressure below which the liquid in chamber 2 cavitates "
+         "while it is drawn back on closing (vapour or gas release), absolute",
+         "assumption (2 kPa; the paper's oil is not specified)", "bar"),
+    Spec("C_d_valve", "1", 1e-3, 1.0, "Discharge coefficient of the valve's flow area "
+         "(A_eff = C_d_valve A_flow)", "assumption (0.7, typical of poppet valves on the "
+         "curtain area)"),
     Spec("g", "m/s2", 0.0, 100.0, "Gravitational acceleration (valve stem vertical)",
          "standard gravity"),
     Spec("h", "s", 1e-9, 1e-2, "Internal RK4 step (a step is shortened to end on an event, "
          "and in the oil phase where the damping is stiff)",
          "chosen by an accuracy study (docs/internal-step.md): Tables 1, 2 and 4 within "
-         "0.005 % of the paper's 5e-6 s"),
+         "0.006 % of the paper's 5e-6 s"),
 )
 SPECS = {spec.name: spec for spec in _SPECS}
+#: Parameters that may change between steps: the actuated orifice, and the liquid
+#: inventory (which takes effect while the poppet is seated).
+TUNABLE = tuple(spec.name for spec in _SPECS if spec.tunable)
+#: Of those, the ones that only take effect while the poppet is seated.
+INVENTORY = ("x_air", "oil_thickness", "layer2_thickness")
 
 #: Inputs of the model (absolute pressures).
 INPUT_SPECS = {
-    "p_command": Spec("p_command", "Pa", 0.0, 1e9, "Command-chamber pressure, absolute", "input",
+    "p_command": Spec("p_command", "Pa", 0.0, 1e9, "Command-chamber pressure, absolute (until "
+                      "the host sets it, the FMU applies the reference history)", "input",
                       "bar"),
-    "p_upstream": Spec("p_upstream", "Pa", 0.0, 1e9, "Valve upstream pressure, absolute", "input",
-                       "bar"),
+    "p_upstream": Spec("p_upstream", "Pa", 0.0, 1e9, "Valve upstream pressure, absolute",
+                       "input", "bar"),
 }
+
+
+@dataclass(frozen=True)
+class Calculated:
+    """A quantity that follows from the parameters (an FMI calculated parameter)."""
+
+    name: str
+    unit: str
+    description: str
+    depends_on: tuple
+    display_unit: str = ""
+
+    @property
+    def tunable(self):
+        return any(SPECS[name].tunable for name in self.depends_on)
+
+
+CALCULATED = {c.name: c for c in (
+    Calculated("A_piston", "m2", "Piston area on which the command pressure acts, "
+               "pi/4 D_piston^2", ("D_piston",)),
+    Calculated("A_stem", "m2", "Cross-sectional area of the valve stem, pi/4 D_stem^2",
+               ("D_stem",)),
+    Calculated("A_piston1", "m2", "Piston area on which the oil pressure acts (Eqs. 7-9): the "
+               "annulus A_piston - A_stem", ("D_piston", "D_stem")),
+    Calculated("A_poppet", "m2", "Poppet area on which the upstream pressure acts, "
+               "pi/4 D_seat^2", ("D_seat",)),
+    Calculated("c_oil", "N.s2/m2", "Quadratic damping coefficient of layer 1 (Eq. 8), "
+               "rho_oil A_piston1 / 2 ((A_piston - A_stem) / (C_d A_or))^2",
+               ("rho_oil", "D_piston", "D_stem", "C_d", "d_orifice")),
+    Calculated("c_layer2", "N.s2/m2", "Quadratic damping coefficient of layer 2 (Eq. 8 with "
+               "rho_layer2)", ("rho_layer2", "D_piston", "D_stem", "C_d", "d_orifice")),
+    Calculated("c_layer3", "N.s2/m2", "Quadratic damping coefficient of layer 3 (Eq. 8 with "
+               "rho_layer3)", ("rho_layer3", "D_piston", "D_stem", "C_d", "d_orifice")),
+    Calculated("p_crack", "Pa", "Command pressure (gauge) at which the poppet leaves the "
+               "seat with the upstream at 5 bar absolute: F(t) = 0 in Eq. (12)",
+               ("m", "k", "x_c", "f", "D_piston", "D_seat", "p_ambient", "g"), "bar"),
+)}
+
+
+#: Outputs, computed from the state at the end of each step (``ValveModel.readout``).
+#: Event times are -1 s until the event first happens (``openings`` counts the cracks).
+OUTPUT_SPECS = {spec.name: spec for spec in (
+    Spec("x", "m", 0.0, 1.0, "Displacement of the poppet from the seat", "state", "mm"),
+    Spec("v", "m/s", -INFINITE, INFINITE, "Velocity of the poppet (opening positive)", "state"),
+    Spec("phase", "1", 0, 3, "Phase: 0 seated, 1 air-controlled, 2 liquid-controlled, 3 fully "
+         "open", "state", integer=True),
+    Spec("layer", "1", 0, 3, "Fluid at the orifice: 0 air, 1-3 the liquid layers from the top",
+         "state", integer=True),
+    Spec("opening", "1", 0.0, 1.0, "Relative opening x / x_stroke", "state"),
+    Spec("x_max", "m", 0.0, 1.0, "Largest displacement since the poppet last left the seat "
+         "(peak hold: shows an arrival at full stroke even when the poppet leaves the collar "
+         "within the same step)", "state", "mm"),
+    Spec("A_flow", "m2", 0.0, INFINITE, "Flow area of the valve: the seat's curtain "
+         "pi D_seat x, at most the port's pi/4 D_port^2", "ValveParameters.flow_area"),
+    Spec("A_eff", "m2", 0.0, INFINITE, "Effective flow area C_d_valve A_flow, for the flow "
+         "through the valve in the host's model", "ValveParameters.flow_area"),
+    Spec("Kv", "m3/h", 0.0, INFINITE, "Flow coefficient of the effective flow area: water "
+         "flow at 1 bar pressure drop (IEC 60534-1)", "KV_PER_AREA A_eff"),
+    Spec("Cv", "1", 0.0, INFINITE, "Flow coefficient in US units (gallons per minute at "
+         "1 psi): Kv / 0.865", "KV_PER_CV"),
+    Spec("p_oil", "Pa", 0.0, INFINITE, "Pressure in chamber 2 above the piston, absolute: "
+         "p_ambient + c v|v| / A_piston1 while liquid passes the orifice (Eq. 2), at least "
+         "p_vapour", "Eq. (2)", "bar"),
+    Spec("Q_oil", "m3/s", -INFINITE, INFINITE, "Liquid flow through the orifice, from "
+         "chamber 2 to chamber 3 (Eq. 6), limited by cavitation when drawn back", "Eq. (6)"),
+    Spec("F_command", "N", -INFINITE, INFINITE, "Force of the command pressure (gauge) on "
+         "the piston", "Eq. (12)"),
+    Spec("F_upstream", "N", -INFINITE, INFINITE, "Force of the upstream pressure (gauge) on "
+         "the poppet", "Eq. (12)"),
+    Spec("F_spring", "N", -INFINITE, INFINITE, "Spring force, -k (x + x_c)", "Eq. (10)"),
+    Spec("F_gravity", "N", -INFINITE, INFINITE, "Weight of the poppet assembly, -m g",
+         "Eq. (12)"),
+    Spec("F_damping", "N", -INFINITE, INFINITE, "Force of the liquid flowing through the "
+         "orifice, -c v|v| (limited by cavitation on closing)", "Eqs. (7), (10)"),
+    Spec("F_friction", "N", -INFINITE, INFINITE, "O-ring friction: -f sgn(v) while moving, "
+         "what holds the poppet (at most f) at rest", "Coulomb friction"),
+    Spec("F_contact", "N", -INFINITE, INFINITE, "Force of the seat (upward) or the collar "
+         "(downward) on the poppet at rest", "the stops"),
+    Spec("F_net", "N", -INFINITE, INFINITE, "Sum of the forces, m x''", "Eq. (11)"),
+    Spec("p_command_applied", "Pa", 0.0, INFINITE, "Command pressure applied at the end of "
+         "the step: the host's p_command, or the reference history until the host sets it",
+         "input", "bar"),
+    Spec("openings", "1", 0, 2 ** 31 - 1, "How many times the poppet has left the seat",
+         "events", integer=True),
+    Spec("t_crack", "s", -INFINITE, INFINITE, "Time the poppet last left the seat (-1 s: "
+         "not yet)", "events"),
+    Spec("t_oil", "s", -INFINITE, INFINITE, "Time liquid last reached the orifice opening "
+         "(-1 s: not yet)", "events"),
+    Spec("t_full", "s", -INFINITE, INFINITE, "Time the poppet last reached full stroke "
+         "(-1 s: not yet)", "events"),
+    Spec("t_seat", "s", -INFINITE, INFINITE, "Time the poppet last reached the seat "
+         "(-1 s: not yet)", "events"),
+    Spec("duration_opening", "s", 0.0, INFINITE, "Duration of the last opening, from the "
+         "crack to the first arrival at full stroke (0: none yet)", "events"),
+    Spec("v_seat", "m/s", 0.0, INFINITE, "Speed at which the poppet last reached the seat "
+         "(0: not yet)", "events"),
+    Spec("E_seat", "J", 0.0, INFINITE, "Kinetic energy 1/2 m v_seat^2 of the last seating, "
+         "taken by the seat (a perfectly inelastic stop)", "events"),
+)}
 
 
 def load_calibration(path=CALIBRATION_FILE):
@@ -110,40 +255,62 @@ def load_calibration(path=CALIBRATION_FILE):
         return json.load(stream)
 
 
+def circle_area(diameter):
+    """pi/4 d^2 (m2) of a diameter (m)."""
+    return math.pi / 4.0 * diameter ** 2
+
+
+def _diameter(calibration, name, area):
+    """A diameter from the calibration: stored as such, or from the identified area."""
+    for block in ("identified", "unknowns", "chosen"):
+        if name in calibration.get(block, {}):
+            return calibration[block][name]
+    return 2.0 * math.sqrt(calibration["identified"][area] / math.pi)
+
+
 @dataclass(frozen=True)
 class ValveParameters:
     """All parameters of the model, SI units (see ``SPECS`` for units and bounds).
 
-    ``ValveParameters()`` is the paper's standard reference plus the identified values.
-    Use ``with_changes(name=value, ...)`` for variants; it validates like the constructor.
+    The fields are what a designer sets; the areas, the damping coefficients and the
+    crack pressure follow from them (properties, ``CALCULATED``). ``reference()`` is the
+    paper's standard reference plus the identified values. ``with_changes(name=value)``
+    makes a variant and validates it like the constructor.
     """
 
     m: float
     k: float
     x_c: float
     f: float
-    A_piston: float
-    A_poppet: float
-    A_stem: float
-    A_piston1: float
+    D_piston: float
+    D_stem: float
+    D_seat: float
+    D_port: float
     d_orifice: float
     C_d: float
     rho_oil: float
     x_air: float
+    n_layers: int
+    oil_thickness: float
+    rho_layer2: float
+    layer2_thickness: float
+    rho_layer3: float
     x_stroke: float
     p_ambient: float
+    p_vapour: float
+    C_d_valve: float
     g: float
     h: float
 
     def __post_init__(self):
         for spec in _SPECS:
             object.__setattr__(self, spec.name, spec.check(getattr(self, spec.name)))
-        if self.A_stem >= self.A_piston:
-            raise ValueError(f"A_stem = {self.A_stem!r} m2 must be smaller than "
-                             f"A_piston = {self.A_piston!r} m2")
-        if self.A_piston1 > self.A_piston:
-            raise ValueError(f"A_piston1 = {self.A_piston1!r} m2 must not exceed "
-                             f"A_piston = {self.A_piston!r} m2")
+        if self.D_stem >= self.D_piston:
+            raise ValueError(f"D_stem = {self.D_stem!r} m must be smaller than "
+                             f"D_piston = {self.D_piston!r} m")
+        if self.p_vapour > self.p_ambient:
+            raise ValueError(f"p_vapour = {self.p_vapour!r} Pa must not exceed "
+                             f"p_ambient = {self.p_ambient!r} Pa")
 
     @classmethod
     def reference(cls, calibration=None):
@@ -151,22 +318,15 @@ class ValveParameters:
         cal = load_calibration() if calibration is None else calibration
         ident = cal["identified"]
         return cls(
-            m=ident["m"],
-            k=77_000.0,
-            x_c=ident["x_c"],
-            f=38.0,
-            A_piston=ident["A_piston"],
-            A_poppet=math.pi / 4.0 * SEAT_DIAMETER ** 2,
-            A_stem=ident["A_stem"],
-            A_piston1=ident["A_piston1"],
-            d_orifice=4e-3,
-            C_d=0.9,
-            rho_oil=1960.0,
-            x_air=15e-3,
-            x_stroke=30e-3,
-            p_ambient=STANDARD_AMBIENT_PRESSURE,
-            g=9.80665,
-            h=DEFAULT_INTERNAL_STEP,
+            m=ident["m"], k=77_000.0, x_c=ident["x_c"], f=38.0,
+            D_piston=_diameter(cal, "D_piston", "A_piston"),
+            D_stem=_diameter(cal, "D_stem", "A_stem"),
+            D_seat=SEAT_DIAMETER, D_port=PORT_DIAMETER,
+            d_orifice=4e-3, C_d=0.9, rho_oil=1960.0, x_air=15e-3,
+            n_layers=1, oil_thickness=5e-3, rho_layer2=1000.0, layer2_thickness=5e-3,
+            rho_layer3=1000.0,
+            x_stroke=30e-3, p_ambient=STANDARD_AMBIENT_PRESSURE, p_vapour=2e3,
+            C_d_valve=0.7, g=9.80665, h=DEFAULT_INTERNAL_STEP,
         )
 
     def with_changes(self, **changes):
@@ -178,22 +338,91 @@ class ValveParameters:
     def as_dict(self):
         return {fld.name: getattr(self, fld.name) for fld in fields(self)}
 
-    # --- derived quantities -------------------------------------------------------------
+    # --- derived quantities (CALCULATED) ------------------------------------------------------
+    @property
+    def A_piston(self):
+        return circle_area(self.D_piston)
+
+    @property
+    def A_stem(self):
+        return circle_area(self.D_stem)
+
+    @property
+    def A_piston1(self):
+        return self.A_piston - self.A_stem
+
+    @property
+    def A_poppet(self):
+        return circle_area(self.D_seat)
+
+    @property
+    def A_port(self):
+        """Inlet port area pi/4 D_port^2 (m2)."""
+        return circle_area(self.D_port)
+
     @property
     def orifice_area(self):
         """A_or = pi/4 d_orifice^2 (m2)."""
-        return math.pi / 4.0 * self.d_orifice ** 2
+        return circle_area(self.d_orifice)
+
+    def damping(self, rho):
+        """Quadratic damping coefficient (N s2/m2) of a liquid of density rho (Eq. 8)."""
+        return oil_damping_coefficient(rho, self.A_piston1, self.A_piston, self.A_stem,
+                                       self.C_d, self.orifice_area)
 
     @property
     def c_oil(self):
         """Quadratic damping coefficient of the oil phase, N s2/m2 (Eq. 8)."""
-        return oil_damping_coefficient(self.rho_oil, self.A_piston1, self.A_piston, self.A_stem,
-                                       self.C_d, self.orifice_area)
+        return self.damping(self.rho_oil)
+
+    @property
+    def c_layer2(self):
+        return self.damping(self.rho_layer2)
+
+    @property
+    def c_layer3(self):
+        return self.damping(self.rho_layer3)
+
+    @property
+    def p_crack(self):
+        """Crack pressure (gauge, Pa) with the upstream at 5 bar absolute."""
+        return self.crack_pressure_gauge()
+
+    @property
+    def layers(self):
+        """((x at which a liquid layer reaches the orifice, its damping c), ...), from the
+        top: layer 1 at x_air, layer 2 at x_air + oil_thickness, layer 3 after
+        layer2_thickness more; only the layers that reach it within the stroke, a layer of
+        no thickness left out."""
+        densities = (self.rho_oil, self.rho_layer2, self.rho_layer3)[:self.n_layers]
+        thicknesses = (self.oil_thickness, self.layer2_thickness)
+        found, start = [], self.x_air
+        for i, rho in enumerate(densities):
+            if i:
+                start += thicknesses[i - 1]
+            if start >= self.x_stroke:
+                break
+            if found and found[-1][0] == start:
+                found.pop()  # the layer above has no thickness
+            found.append((start, self.damping(rho)))
+        return tuple(found)
+
+    @property
+    def cavitation_force(self):
+        """Largest suction force (N) of chamber 2 on the piston while liquid is drawn back:
+        its pressure cannot fall below p_vapour, (p_ambient - p_vapour) A_piston1."""
+        return (self.p_ambient - self.p_vapour) * self.A_piston1
 
     def crack_pressure_gauge(self, p_upstream=STANDARD_UPSTREAM_PRESSURE):
         """Command pressure (gauge, Pa) at which the poppet leaves the seat: F(t) = 0 in Eq. (12)."""
         return ((p_upstream - self.p_ambient) * self.A_poppet + self.f + self.m * self.g
                 + self.k * self.x_c) / self.A_piston
+
+    def flow_area(self, x):
+        """Flow area of the valve at lift x (m2): the seat's curtain pi D_seat x, at most the
+        inlet port's pi/4 D_port^2 (the curtain area of a poppet valve: Heywood, Internal
+        Combustion Engine Fundamentals, 1988, section 6.3)."""
+        return min(math.pi * self.D_seat * x, self.A_port)
 
 
 def oil_damping_coefficient(rho_oil, A_piston1, A_piston, A_stem, C_d, A_orifice):

@@ -99,14 +99,12 @@ def parameters_from(theta, base=None, h=None):
     values = dict(zip((u.name for u in UNKNOWNS), theta))
     base = ValveParameters.reference() if base is None else base
     a_piston = math.pi / 4.0 * D_PISTON ** 2
-    a_stem = math.pi / 4.0 * values["D_stem"] ** 2
     x_c = spring_precompression_for_crack(values["m"], base.k, base.f, a_piston, base.A_poppet,
                                           base.g)
     if not 0.0 <= x_c <= X_C_MAX:
         raise ValueError(f"x_c = {x_c!r} m outside [0, {X_C_MAX}] m")
-    return base.with_changes(m=values["m"], A_piston=a_piston, A_stem=a_stem,
-                             A_piston1=a_piston - a_stem, x_c=x_c,
-                             h=base.h if h is None else h)
+    return base.with_changes(m=values["m"], D_piston=D_PISTON, D_stem=values["D_stem"],
+                             x_c=x_c, h=base.h if h is None else h)
 
 
 def command_from(theta, p_initial=1.0e5):

@@ -31,10 +31,15 @@ ERROR_STATE = "error state"
 STATUS_TABLE = (
     Row("a parameter that is not a finite number within its [min, max]", "fmi2SetReal",
         "fmi2Error", f"the value is not taken; {ERROR_STATE}"),
-    Row("parameters that do not fit together (A_stem >= A_piston, A_piston1 > A_piston)",
-        "fmi2ExitInitializationMode", "fmi2Error", ERROR_STATE),
+    Row("parameters that do not fit together (D_stem >= D_piston, p_vapour > p_ambient)",
+        "fmi2ExitInitializationMode (fmi2SetReal for a tunable one after it)", "fmi2Error",
+        ERROR_STATE),
+    Row("liquid inventory (x_air, oil_thickness, layer2_thickness) set while the poppet is "
+        "not seated", "fmi2SetReal", "fmi2Warning", "the value waits and takes effect when "
+        "the poppet is next seated"),
     Row("a fixed parameter set to a new value after initialization (its present value is "
-        "accepted)", "fmi2SetReal", "fmi2Error", f"the value is not taken; {ERROR_STATE}"),
+        "accepted; d_orifice and the liquid inventory are tunable)", "fmi2SetReal",
+        "fmi2Error", f"the value is not taken; {ERROR_STATE}"),
     Row("a set of an output, of c_oil, or of a value reference the FMU does not have",
         "fmi2SetReal (and the other fmi2Set/fmi2Get)", "fmi2Error", ERROR_STATE),
     Row("an input that is not a finite number within its [min, max]", "fmi2SetReal",

@@ -4,12 +4,12 @@ pythonfmu 0.7.0 writes names, causality, variability, descriptions and start val
 only. This module adds what an FMI 2.0 importer expects and ``fmpy validate`` checks:
 
 - ``UnitDefinitions`` (SI base-unit exponents, display units bar and mm);
-- ``unit``/``displayUnit``/``min``/``max`` of every Real, from ``valve_model.parameters``
-  (``SPECS`` for the parameters, ``INPUT_SPECS`` for the inputs; the outputs' units are
-  in ``OUTPUT_UNITS`` below);
+- ``unit``/``displayUnit``/``min``/``max`` of every variable, from ``valve_model.parameters``
+  (``SPECS``, ``INPUT_SPECS``, ``OUTPUT_SPECS``, ``CALCULATED``);
 - start values written with ``repr`` (round-trip exact; pythonfmu writes ``%.16g``);
 - ``dependencies=""`` on the outputs (computed in doStep only: no direct feed-through);
-- a complete ``ModelStructure`` with ``InitialUnknowns`` (outputs and ``c_oil``);
+- a complete ``ModelStructure`` with ``InitialUnknowns`` (the outputs, and the calculated
+  parameters with the parameters each depends on);
 - a ``DefaultExperiment``.
 
 The FMU's binaries never read ``modelDescription.xml``, so completing it after pythonfmu's
@@ -19,16 +19,19 @@ which the slave registers them does not matter.
 
 import xml.etree.ElementTree as ET
 
-from valve_model import INPUT_SPECS, SPECS, ValveParameters
+from valve_model import CALCULATED, INPUT_SPECS, OUTPUT_SPECS, SPECS, ValveParameters
 
 #: name -> (base-unit exponents, {display unit: factor}); value_display = factor * value_SI
 UNITS = {
     "Pa": ({"kg": 1, "m": -1, "s": -2}, {"bar": 1e-5}),
     "m": ({"m": 1}, {"mm": 1e3}),
     "m/s": ({"m": 1, "s": -1}, {}),
-    "m2": ({"m": 2}, {}),
+    "m2": ({"m": 2}, {"mm2": 1e6}),
+    "m3/s": ({"m": 3, "s": -1}, {"l/min": 6e4}),
+    "m3/h": ({"m": 3, "s": -1, "factor": 1.0 / 3600.0}, {}),
     "kg": ({"kg": 1}, {}),
     "N": ({"kg": 1, "m": 1, "s": -2}, {}),
+    "J": ({"kg": 1, "m": 2, "s": -2}, {}),
     "N/m": ({"kg": 1, "s": -2}, {}),
     "kg/m3": ({"kg": 1, "m": -3}, {}),
     "m/s2": ({"m": 1, "s": -2}, {}),
@@ -36,20 +39,6 @@ UNITS = {
     "N.s2/m2": ({"kg": 1, "m": -1}, {}),
     "1": ({}, {}),
 }
-
-#: Units and bounds of the variables that are not in SPECS/INPUT_SPECS:
-#: name -> (unit, display unit, min, max); None: no bound.
-OUTPUT_UNITS = {
-    "x": ("m", "mm", 0.0, None),
-    "x_max": ("m", "mm", 0.0, None),
-    "v": ("m/s", "", None, None),
-    "opening": ("1", "", 0.0, 1.0),
-    "c_oil": ("N.s2/m2", "", 0.0, None),
-}
-OUTPUT_INTEGER_BOUNDS = {"phase": (0, 3)}
-
-#: The parameters c_oil depends on (paper Eq. 8, A_or = pi/4 d_orifice^2).
-C_OIL_DEPENDENCIES = ("rho_oil", "A_piston1", "A_piston", "A_stem", "C_d", "d_orifice")
 
 DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "1.0", "stepSize": "0.0001"}
 
@@ -73,24 +62,30 @@ def _unit_definitions():
     return node
 
 
-def _real_attributes(name, real, defaults):
-    """unit, displayUnit, min, max (and the exact start) of the Real called ``name``."""
-    spec = SPECS.get(name) or INPUT_SPECS.get(name)
+def _bound(value, integer):
+    if value in (float("inf"), -float("inf")):
+        return None
+    return str(int(value)) if integer else _number(value)
+
+
+def _attributes(name, element, defaults):
+    """unit, displayUnit, min, max (and the exact start) of the variable called ``name``,
+    and its description."""
+    spec = SPECS.get(name) or INPUT_SPECS.get(name) or OUTPUT_SPECS.get(name)
+    integer = element.tag == "Integer"
     if spec is not None:
-        attrs = {"unit": spec.unit, "displayUnit": spec.display_unit,
-                 "min": _number(spec.minimum), "max": _number(spec.maximum)}
+        attrs = {"min": _bound(spec.minimum, integer), "max": _bound(spec.maximum, integer)}
+        if not integer:
+            attrs.update(unit=spec.unit, displayUnit=spec.display_unit)
         if name in defaults:
-            attrs["start"] = _number(defaults[name])
-        elif real.get("start") is not None:
-            attrs["start"] = _number(real.get("start"))
+            attrs["start"] = str(defaults[name]) if integer else _number(defaults[name])
+        elif element.get("start") is not None and name not in OUTPUT_SPECS:
+            attrs["start"] = _number(element.get("start"))
         return attrs, spec.description
-    if name in OUTPUT_UNITS:
-        unit, display, lo, hi = OUTPUT_UNITS[name]
-        attrs = {"unit": unit, "displayUnit": display,
-                 "min": None if lo is None else _number(lo),
-                 "max": None if hi is None else _number(hi)}
-        return attrs, None
-    raise ValueError(f"no unit known for the Real variable {name!r}; add it to OUTPUT_UNITS")
+    if name in CALCULATED:
+        calculated = CALCULATED[name]
+        return {"unit": calculated.unit, "displayUnit": calculated.display_unit}, None
+    raise ValueError(f"no unit known for the variable {name!r}: add it to valve_model's specs")
 
 
 def complete_model_description(xml_text, default_experiment=None):
@@ -106,21 +101,19 @@ def complete_model_description(xml_text, default_experiment=None):
     for i, var in enumerate(variables.findall("ScalarVariable"), start=1):
         name = var.get("name")
         index[name], causality[name] = i, var.get("causality", "local")
-        real = var.find("Real")
-        if real is not None:
-            attrs, description = _real_attributes(name, real, defaults)
-            for key, value in attrs.items():
-                if value:
-                    real.set(key, value)
-                elif key in real.attrib:
-                    del real.attrib[key]
-            if description:
-                var.set("description", description)
-        integer = var.find("Integer")
-        if integer is not None and name in OUTPUT_INTEGER_BOUNDS:
-            lo, hi = OUTPUT_INTEGER_BOUNDS[name]
-            integer.set("min", str(lo))
-            integer.set("max", str(hi))
+        element = var.find("Real")
+        if element is None:
+            element = var.find("Integer")
+        if element is None:
+            raise ValueError(f"{name}: only Real and Integer variables are expected")
+        attrs, description = _attributes(name, element, defaults)
+        for key, value in attrs.items():
+            if value:
+                element.set(key, value)
+            elif key in element.attrib:
+                del element.attrib[key]
+        if description:
+            var.set("description", description)
 
     for tag in ("UnitDefinitions", "DefaultExperiment", "ModelStructure"):
         for old in root.findall(tag):
@@ -135,17 +128,18 @@ def complete_model_description(xml_text, default_experiment=None):
         for name in outputs:  # computed in doStep only: no direct dependence on the inputs
             ET.SubElement(node, "Unknown", index=str(index[name]), dependencies="")
     initial = ET.SubElement(structure, "InitialUnknowns")
-    c_oil_dependencies = " ".join(str(i) for i in sorted(index[n] for n in C_OIL_DEPENDENCIES))
     for name, kind in causality.items():
         initial_attr = variables[index[name] - 1].get("initial", "calculated")
         if kind == "output" and initial_attr in ("calculated", "approx"):
-            # x = v = 0, seated: the initial outputs depend on nothing
-            ET.SubElement(initial, "Unknown", index=str(index[name]), dependencies="")
+            # seated at rest; the forces follow from the parameters and the inputs: no
+            # dependencies attribute, i.e. on every known (FMI 2.0, section 2.2.8)
+            ET.SubElement(initial, "Unknown", index=str(index[name]))
         elif kind == "calculatedParameter":
-            if name != "c_oil":
+            if name not in CALCULATED:
                 raise ValueError(f"unexpected calculated parameter {name!r}")
-            ET.SubElement(initial, "Unknown", index=str(index[name]),
-                          dependencies=c_oil_dependencies)
+            depends = " ".join(str(i) for i in sorted(index[n]
+                                                      for n in CALCULATED[name].depends_on))
+            ET.SubElement(initial, "Unknown", index=str(index[name]), dependencies=depends)
     if len(initial) == 0:
         structure.remove(initial)
 

@@ -164,6 +164,8 @@ def _defaults(fmu_path):
     for var in md.modelVariables:
         if var.start is not None and var.type == "Real":
             values[var.name] = float(var.start)
+        elif var.start is not None and var.type == "Integer":
+            values[var.name] = int(var.start)
     return values, {var.name: var.unit for var in md.modelVariables}, factors
 
 
