@@ -1,4 +1,4 @@
-"""The paper's published figures (Tables 1, 2 and 4), as data.
+"""The paper's published figures (Tables 1, 2, 4 and the published rows of Table 3), as data.
 
 Each entry holds the paper's simulated value and, where published, its experiment.
 Units: pressures in Pa gauge, durations in s, rates in m/s.
@@ -48,3 +48,51 @@ CASES = {
     "no_oil": {"d_orifice": 4e-3, "x_air": 30e-3},
     "full_oil": {"d_orifice": 4e-3, "x_air": 0.0},
 }
+
+
+@dataclass(frozen=True)
+class Table3Row:
+    """One row of the paper's Table 3: a parameter reduced from the standard reference.
+
+    ``quantity`` is the model parameter (``p_upstream``: the input), ``fraction`` the
+    change (-0.1 is "reduced by 10 %"), ``effect`` the published relative change of the
+    opening duration (a fraction; None where our copy of the paper withholds it).
+    """
+
+    key: str
+    quantity: str
+    fraction: float
+    effect: Optional[float]
+    label: str
+
+    @property
+    def withheld(self):
+        return self.effect is None
+
+
+def _row(quantity, percent, effect_percent, label):
+    effect = None if effect_percent is None else effect_percent / 100.0
+    return Table3Row(f"table3_{quantity}_{percent}", quantity, -percent / 100.0, effect,
+                     f"{label} reduced by {percent} %")
+
+
+#: The paper's Table 3 (effect on the opening duration, 4 mm standard reference). Part of it
+#: is withheld in our copy as an independent check: the whole spring-stiffness row and the
+#: 30 % rows of the others. Those entries are None: predicted, never fitted.
+TABLE_3 = (
+    _row("x_air", 10, +6.04, "initial air-column length"),
+    _row("x_air", 30, None, "initial air-column length"),
+    _row("x_air", 50, +28.38, "initial air-column length"),
+    _row("rho_oil", 10, -3.87, "oil density"),
+    _row("rho_oil", 30, None, "oil density"),
+    _row("rho_oil", 50, -20.81, "oil density"),
+    _row("k", 10, None, "spring stiffness"),
+    _row("k", 30, None, "spring stiffness"),
+    _row("k", 50, None, "spring stiffness"),
+    _row("p_upstream", 10, -3.31, "upstream pressure"),
+    _row("p_upstream", 30, None, "upstream pressure"),
+    _row("p_upstream", 50, -19.28, "upstream pressure"),
+)
+TABLE_3_ROWS = {row.key: row for row in TABLE_3}
+TABLE_3_PUBLISHED = tuple(row for row in TABLE_3 if not row.withheld)
+TABLE_3_WITHHELD = tuple(row for row in TABLE_3 if row.withheld)
