@@ -1,23 +1,23 @@
-"""Identify what the paper leaves out, against the paper's own simulated figures.
+"""Identify what the paper leaves out, against everything it publishes from its simulation.
 
-The paper does not give the poppet-assembly mass, the piston and stem areas, the spring
-pre-compression or the command-pressure history (its Fig. 6). This module recovers them
-by weighted least squares (``scipy.optimize.least_squares``) from Tables 1, 2 and 4, and
-writes what it finds where the rest of the project reads it:
+``valve-calibrate`` fits each candidate family (``families``: the valve's mass, piston and
+stem plus one command-pressure history) to the published figures (``objective``: Tables 1,
+2, 4, Table 3's published rows and the "fairly constant" phase-2 rate), compares the
+families by BIC, and for the chosen one analyses identifiability and uncertainty
+(``uncertainty``), predicts the withheld part of Table 3 with ranges, traces the trade-off
+between the figures that still conflict, and writes:
 
-- ``fmu_src/valve_model/reference_calibration.json``: the identified values, which become
-  the model's (and the FMU's) defaults, and the reference command-pressure curve;
-- ``examples/reference_command_pressure.csv``: that curve sampled for ``fmpy simulate``.
+- ``fmu_src/valve_model/reference_calibration.json``: the identified values (the model's and
+  the FMU's defaults) and the reference command-pressure history (``command_pressure``,
+  read by ``valve_model.command.reference_history``), with the comparison, the
+  uncertainty and the predictions;
+- ``examples/reference_command_pressure.csv``: that history for ``fmpy simulate
+  --input-file`` (columns time, p_command, p_upstream; absolute Pa);
+- ``docs/calibration-results.md`` and the plots in ``docs/img/`` (``calibration_report``).
 
-Unknowns (bounds for a 170 mm bore valve, see ``UNKNOWNS``): mass m, stem diameter, and
-the command-pressure rise (supply pressure, time constant). The spring pre-compression
-x_c is not free: it follows from holding the crack condition F(t) = 0 of Eq. (12) at
-18.32 bar gauge exactly. A_poppet is the seat area (175 mm) and A_piston1 = A_piston -
-A_stem. The piston diameter is chosen, not fitted (``D_PISTON``): the figures only see
-A_piston (p_supply - p_crack) and A_piston - A_stem.
-
-Run ``valve-calibrate`` (about 8 minutes on one core; deterministic: fixed start
-points, no randomness).
+Deterministic: fixed start points, a seeded bootstrap, cached evaluations. Both cores are
+used (a ``multiprocessing`` pool of ``--workers`` processes evaluates the Jacobian's
+columns and the profiles' points).
 """
 
 import argparse
@@ -26,272 +26,366 @@ import json
 import math
 import sys
 import time
-from dataclasses import dataclass
+from multiprocessing import Pool
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import least_squares
 
-from valve_model import (FULL_STROKE, LEFT_SEAT, OIL_REACHED, FirstOrderRise,
-                         STANDARD_UPSTREAM_PRESSURE, ValveModel, ValveParameters)
-from valve_model.parameters import (CALIBRATION_FILE, load_calibration,
-                                    spring_precompression_for_crack)
+from valve_model import STANDARD_UPSTREAM_PRESSURE
+from valve_model.command import reference_history
+from valve_model.parameters import CALIBRATION_FILE, load_calibration
 
+from . import families, identify, lp_bound, objective, plausibility, uncertainty
 from .fmu_run import REFERENCE_CSV
-from .reference import ALL_FIGURES, CASES
+from .reference import TABLE_3, TABLE_3_WITHHELD
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE_CSV = REFERENCE_CSV
 RESULTS_MD = REPO / "docs" / "calibration-results.md"
+IMG = REPO / "docs" / "img"
+INTERNAL_STEP = 1e-5  # s, the RK4 step of the calibration's runs (as the model's default)
 
-
-@dataclass(frozen=True)
-class Unknown:
-    name: str
-    unit: str
-    lower: float
-    upper: float
-    start: float
-    meaning: str
-
-
-UNKNOWNS = (
-    Unknown("m", "kg", 2.0, 40.0, 6.0, "mass of the poppet assembly"),
-    Unknown("D_stem", "m", 0.010, 0.080, 0.045, "stem diameter (A_stem = pi/4 D^2)"),
-    Unknown("p_supply", "Pa", 20e5, 100e5, 45e5, "command supply pressure, absolute"),
-    Unknown("tau", "s", 0.005, 2.0, 0.2, "time constant of the command-pressure rise"),
-)
-
-#: Further start points (fixed, so that a rerun takes the same path); the best fit wins.
-EXTRA_STARTS = (
-    (15.0, 0.030, 30e5, 0.05),
-    (3.0, 0.060, 80e5, 0.8),
-)
-
-#: Not identifiable from the published figures, so chosen (docs/calibration.md). Along
-#: the family A_piston (p_supply - p_crack) = const, A_piston - A_stem = const every
-#: figure of Tables 1, 2 and 4 is the same; 90 mm lies inside the family found by free
-#: fits (88-94 mm) and gives a plausible spring pre-compression (about 26 mm).
-D_PISTON = 0.090  # m
-
-#: Targets and their weights on the relative error. Table 1's durations are the figures
-#: CI holds the FMU to, so they weigh most; the others weigh equally, which splits the
-#: unavoidable conflict between Table 2's 1.31 m/s and Table 4's 0.024 s. The 2 mm
-#: phase-two rate gets no weight: as a mean rate, 0.02 m/s over 15 mm takes 0.75 s, longer
-#: than the whole published 2 mm opening (0.5776 s), so no model can match both; it is
-#: reported, not fitted.
-WEIGHTS = {
-    "duration_4mm": 30.0,
-    "duration_2mm": 30.0,
-    "rate_end_phase1_4mm": 1.0,
-    "rate_phase2_4mm": 1.0,
-    "rate_phase2_2mm": 0.0,
-    "duration_no_oil": 1.0,
-    "duration_full_oil": 1.0,
+#: Fixed start points per family (SI, in the order of ``families.unknowns``): where
+#: exploratory fits from ``GENERIC_STARTS`` and earlier runs of this command ended
+#: (``valve-calibrate --generic-starts`` fits from the generic ones, about an hour), so
+#: that the default run polishes from there within its time budget.
+STARTS = {
+    "first_order_rise": ([6.81559, 0.0854414, 0.0462976, 39.8198e5, 0.215757],),
+    "two_stage_rise": ([8.3224, 0.0893992, 0.0393298, 16.7651e5, 0.0284005, 71.9442e5,
+                        0.550981],),
+    "chamber_filling": ([3.36398, 0.0929948, 0.0480424, 44.6608e5, 5.11477e-4, 7.94288e-6],),
 }
-
-MAX_OPENING_TIME = 3.0  # s after the crack instant; a case still closed by then fails
-X_C_MAX = 0.2  # m: larger pre-compressions are not plausible for this spring
-
-
-def parameters_from(theta, base=None, h=None):
-    """Model parameters for a vector of unknowns (x_c from the crack condition)."""
-    values = dict(zip((u.name for u in UNKNOWNS), theta))
-    base = ValveParameters.reference() if base is None else base
-    a_piston = math.pi / 4.0 * D_PISTON ** 2
-    a_stem = math.pi / 4.0 * values["D_stem"] ** 2
-    x_c = spring_precompression_for_crack(values["m"], base.k, base.f, a_piston, base.A_poppet,
-                                          base.g)
-    if not 0.0 <= x_c <= X_C_MAX:
-        raise ValueError(f"x_c = {x_c!r} m outside [0, {X_C_MAX}] m")
-    return base.with_changes(m=values["m"], A_piston=a_piston, A_stem=a_stem,
-                             A_piston1=a_piston - a_stem, x_c=x_c,
-                             h=base.h if h is None else h)
+GENERIC_STARTS = {
+    "first_order_rise": ([4.17, 0.0900, 0.0464, 49.4e5, 0.285],),
+    "two_stage_rise": ([5.0, 0.086, 0.045, 25e5, 0.05, 40e5, 0.4],),
+    "chamber_filling": ([4.0, 0.095, 0.045, 38e5, 2e-4, 1.86e-5],),
+}
+MAX_NFEV = 6  # residual evaluations per family from STARTS (each with its Jacobian)
+PARETO_WEIGHTS = (0.3, 3.0, 10.0, 30.0)  # weight of the first figure of the front
+PARETO_NFEV = 3  # evaluations of each reweighted refit, from the optimum
+SLOPE_CAPS = (150.0, 200.0, 300.0, 500.0, 1000.0, 2000.0, 5000.0)  # bar/s, LP table
 
 
-def command_from(theta, p_initial=1.0e5):
-    values = dict(zip((u.name for u in UNKNOWNS), theta))
-    return FirstOrderRise(p_supply=values["p_supply"], tau=values["tau"], p_initial=p_initial)
+def _log(message):
+    print(message, file=sys.stderr, flush=True)
 
 
-def opening_figures(params, command, p_upstream=STANDARD_UPSTREAM_PRESSURE):
-    """Exact figures of one opening from the model's events.
+def information_criteria(fit):
+    """(chi2, AIC, BIC): chi2 = 3 sum r^2, rounding errors uniform within half a digit."""
+    n, p = fit.residuals.size, fit.theta.size
+    chi2 = 3.0 * float(fit.residuals @ fit.residuals)
+    return chi2, chi2 + 2.0 * p, chi2 + p * math.log(n)
 
-    The definitions are those of ``metrics.measure_opening``, read from the exact event
-    instants instead of a sampled trajectory (smooth in the unknowns, which the optimizer
-    needs); tests/test_table1.py checks that the two agree to one communication step.
-    """
-    model = ValveModel(params)
-    t_limit = command.time_at(0.999 * command.p_supply) + MAX_OPENING_TIME
-    while model.x_max < params.x_stroke and model.t < t_limit:
-        model.advance(model.t + 0.01, command, p_upstream)
-    t_open, t_full = model.event_time(LEFT_SEAT), model.event_time(FULL_STROKE)
-    t_switch = model.event_time(OIL_REACHED)
-    out = {"t_open": t_open, "t_switch": t_switch, "t_full": t_full,
-           "crack_pressure": None if t_open is None else command(t_open) - params.p_ambient,
-           "duration": None if t_full is None or t_open is None else t_full - t_open,
-           # as metrics.measure_opening: arrival at x_air, or at x_stroke with no oil;
-           # no air phase (x_air = 0), no figure
-           "rate_end_phase1": (None if params.x_air <= 0.0 else model.event_velocity(
-               OIL_REACHED if t_switch is not None else FULL_STROKE)),
-           "rate_phase2": None}
-    if t_switch is not None and t_full is not None:
-        out["rate_phase2"] = (params.x_stroke - params.x_air) / (t_full - t_switch)
+
+def predictions(fit, pool, log=_log):
+    """Withheld Table 3 rows: value at the optimum, d value / d ln theta, both readings."""
+    family = fit.family
+    z0 = identify.to_unit(family, fit.theta)
+    points = [z0] + [z0 + np.eye(z0.size)[j] * (identify.DIFF_STEP if z0[j] + identify.DIFF_STEP
+                                                 <= 1.0 else -identify.DIFF_STEP)
+                     for j in range(z0.size)]
+    jobs = [(family, identify.from_unit(family, z)) for z in points]
+    results = pool.map(_withheld_figures, jobs) if pool is not None else [
+        _withheld_figures(job) for job in jobs]
+    base = results[0]
+    dz = np.array([points[j + 1][j] - z0[j] for j in range(z0.size)])
+    dlog_dz = uncertainty.dlog_dz(family, fit.theta)
+    out = {}
+    for key in base:
+        grad = np.array([(results[j + 1][key] - base[key]) / dz[j] for j in range(z0.size)])
+        out[key] = {"value": base[key], "gradient_log": (grad / dlog_dz).tolist()}
+    log(f"  predictions: {len(jobs)} evaluations")
     return out
 
 
-def case_figures(params, command):
-    """Figures of the published cases, keyed like reference.ALL_FIGURES."""
-    per_case = {name: opening_figures(params.with_changes(**changes), command)
-                for name, changes in CASES.items()}
-    return {
-        "crack_pressure_4mm": per_case["4mm"]["crack_pressure"],
-        "crack_pressure_2mm": per_case["2mm"]["crack_pressure"],
-        "duration_4mm": per_case["4mm"]["duration"],
-        "duration_2mm": per_case["2mm"]["duration"],
-        "rate_end_phase1_4mm": per_case["4mm"]["rate_end_phase1"],
-        "rate_end_phase1_2mm": per_case["2mm"]["rate_end_phase1"],
-        "rate_phase2_4mm": per_case["4mm"]["rate_phase2"],
-        "rate_phase2_2mm": per_case["2mm"]["rate_phase2"],
-        "duration_no_oil": per_case["no_oil"]["duration"],
-        "duration_full_oil": per_case["full_oil"]["duration"],
-    }, per_case
-
-
-def residuals(theta, h):
-    """Weighted relative errors against the paper's simulated values."""
+def _withheld_figures(job):
+    """Every Table 3 row that is withheld or has a second reading, at one point (SI theta)."""
+    family, theta = job
     try:
-        figures, _ = case_figures(parameters_from(theta, h=h), command_from(theta))
-    except ValueError:
-        return np.full(len(WEIGHTS), 10.0)
-    res = []
-    for key, weight in WEIGHTS.items():
-        ours, paper = figures[key], ALL_FIGURES[key].simulation
-        res.append(10.0 if ours is None else weight * (ours - paper) / paper)
-    return np.array(res)
+        cand = families.candidate(family, theta)
+    except ValueError:  # outside what the model accepts (e.g. no preload): no figures
+        return {}
+    base = objective.opening(cand.params, cand.history)
+    figs = {}
+    springs = [r for r in TABLE_3_WITHHELD if r.quantity == "k"]
+    for hold in ("x_c", "preload"):
+        for key, value in objective.table3_effects(cand.params, cand.history, springs,
+                                                   spring_hold=hold, base=base).items():
+            figs[f"{key}:{hold}"] = value
+    upstream = [r for r in TABLE_3 if r.quantity == "p_upstream"]
+    for basis in ("absolute", "gauge"):
+        for key, value in objective.table3_effects(cand.params, cand.history, upstream,
+                                                   upstream_basis=basis, base=base).items():
+            figs[f"{key}:{basis}"] = value
+    others = [r for r in TABLE_3_WITHHELD if r.quantity in ("x_air", "rho_oil")]
+    figs.update(objective.table3_effects(cand.params, cand.history, others, base=base))
+    return figs
 
 
-def identify(h, verbose=True):
-    """Fit the unknowns from each start point; returns the best result and the call count."""
-    lower = np.array([u.lower for u in UNKNOWNS])
-    upper = np.array([u.upper for u in UNKNOWNS])
-    calls = [0]
-
-    def fun(theta):
-        calls[0] += 1
-        r = residuals(theta, h)
-        if verbose:
-            print(f"  eval {calls[0]:4d}  cost {0.5 * float(r @ r):.6g}  "
-                  + " ".join(f"{v:.6g}" for v in theta), file=sys.stderr, flush=True)
-        return r
-
-    best = None
-    for start in [tuple(u.start for u in UNKNOWNS)] + list(EXTRA_STARTS):
-        start = np.array(start, dtype=float)
-        result = least_squares(fun, start, bounds=(lower, upper), x_scale=start,
-                               diff_step=1e-4, xtol=1e-10, ftol=1e-10, gtol=1e-10,
-                               max_nfev=400)
-        if verbose:
-            print(f"start {start.tolist()} -> cost {result.cost:.8g} at {result.x.tolist()}",
-                  file=sys.stderr, flush=True)
-        if best is None or result.cost < best.cost:
-            best = result
-    return best, calls[0]
+def _reweighted_step(fit, index, weight):
+    """Linearised refit from the optimum with residual ``index`` weighted by ``weight``
+    (combinations the figures leave free, ``uncertainty.CUTOFF``, are not moved)."""
+    scale = np.ones(fit.residuals.size)
+    scale[index] = math.sqrt(weight)
+    dlog = uncertainty.dlog_dz(fit.family, fit.theta)
+    J = fit.jacobian / dlog[None, :] * scale[:, None]
+    s = np.linalg.svd(J, compute_uv=False)
+    step_log = -np.linalg.pinv(J, rcond=min(1.0, uncertainty.CUTOFF / s[0])) @ (
+        fit.residuals * scale)
+    return np.clip(identify.to_unit(fit.family, fit.theta) + step_log / dlog, 0.0, 1.0)
 
 
-def write_results(theta, h, result, evaluations):
-    params = parameters_from(theta, h=h)
-    command = command_from(theta)
-    figures, _ = case_figures(params, command)
-    calibration = {
-        "about": "Identified by valve-calibrate (src/valve_tools/calibrate.py); see docs/calibration.md",
-        "identified": {"m": params.m, "A_piston": params.A_piston, "A_stem": params.A_stem,
-                       "A_piston1": params.A_piston1, "x_c": params.x_c},
-        "unknowns": {u.name: float(v) for u, v in zip(UNKNOWNS, theta)},
-        "bounds": {u.name: [u.lower, u.upper] for u in UNKNOWNS},
-        "chosen": {"D_piston": D_PISTON},
-        "command_pressure": {"model": "first_order_rise", "p_supply": command.p_supply,
-                             "tau": command.tau, "p_initial": command.p_initial,
-                             "t_start": command.t_start},
-        "internal_step": h,
-        "weights": WEIGHTS,
-        "figures": figures,
-        "solver": {"method": "scipy.optimize.least_squares (trf)", "status": int(result.status),
-                   "message": result.message, "evaluations": evaluations,
-                   "cost": float(result.cost)},
-    }
-    Path(CALIBRATION_FILE).write_text(json.dumps(calibration, indent=2) + "\n", encoding="utf-8")
-    write_command_csv(command, EXAMPLE_CSV)
-    write_results_markdown(calibration, RESULTS_MD)
-    return calibration
+#: The figure whose trade-off the Pareto front shows: Table 2's 1.31 m/s, the figure that
+#: the linear programme says a smooth history cannot meet together with Table 4's 0.024 s.
+PARETO_FIGURE = "rate_end_phase1_4mm"
 
 
-def write_results_markdown(cal, path):
-    """The identified values and every target against the paper (docs/calibration-results.md)."""
-    lines = ["# Calibration results", "",
-             "Written by `valve-calibrate` from `fmu_src/valve_model/reference_calibration.json`;",
-             "method and reasoning in [calibration.md](calibration.md). Figures here come from",
-             "the plain model's exact event instants with the continuous command-pressure curve",
-             f"and the internal step h = {cal['internal_step']:g} s.", "",
-             "## Unknowns", "", "| unknown | meaning | bounds | identified |", "|---|---|---|---|"]
-    units = {"Pa": (1e-5, "bar"), "m": (1e3, "mm"), "kg": (1.0, "kg"), "s": (1.0, "s")}
-    for u in UNKNOWNS:
-        scale, unit = units[u.unit]
-        lines.append(f"| {u.name} | {u.meaning} | {u.lower * scale:g} to {u.upper * scale:g} "
-                     f"{unit} | {cal['unknowns'][u.name] * scale:.5g} {unit} |")
-    ident = cal["identified"]
-    lines += ["", "## Model quantities that follow", "", "| quantity | value | how |", "|---|---|---|",
-              f"| D_piston | {cal['chosen']['D_piston'] * 1e3:g} mm | chosen (not identifiable) |",
-              f"| A_piston | {ident['A_piston'] * 1e6:.1f} mm2 | pi/4 D_piston^2 |",
-              f"| A_stem | {ident['A_stem'] * 1e6:.1f} mm2 | pi/4 D_stem^2 |",
-              f"| A_piston1 | {ident['A_piston1'] * 1e6:.1f} mm2 | A_piston - A_stem |",
-              f"| x_c | {ident['x_c'] * 1e3:.3f} mm | crack at 18.32 bar gauge, Eq. (12) |",
-              f"| m | {ident['m']:.4g} kg | identified |",
-              "", "## Targets", "",
-              "| figure | weight | paper (simulation) | ours | difference | relative |",
-              "|---|---|---|---|---|---|"]
-    for key, ref in ALL_FIGURES.items():
-        ours = cal["figures"][key]
-        scale, unit = {"Pa": (1e-5, "bar"), "s": (1.0, "s"), "m/s": (1.0, "m/s")}[ref.unit]
-        weight = cal["weights"].get(key, "held exactly" if key.startswith("crack") else "same as 4 mm")
-        diff = ours - ref.simulation
-        lines.append(f"| {ref.table}: {ref.label} | {weight} | {ref.simulation * scale:.4g} {unit} | "
-                     f"{ours * scale:.5g} {unit} | {diff * scale:+.3g} {unit} | "
-                     f"{100 * diff / ref.simulation:+.2f} % |")
-    solver = cal["solver"]
-    lines += ["", f"Solver: {solver['method']}, {solver['evaluations']} model evaluations, "
-              f"final cost {solver['cost']:.6g}; {solver['message']}", ""]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines), encoding="utf-8")
+def pareto_keys(fit, first=PARETO_FIGURE):
+    """``first`` and the figure whose residual grows most (linearised) when ``first`` is
+    weighted ten times: the one it pulls hardest against at the optimum."""
+    keys = list(fit.keys)
+    free = [i for i, k in enumerate(keys) if not k.startswith("duration_4mm")
+            and not k.startswith("duration_2mm")]
+    a = keys.index(first)
+    dz = _reweighted_step(fit, a, 10.0) - identify.to_unit(fit.family, fit.theta)
+    grown = np.abs(fit.residuals + fit.jacobian @ dz) - np.abs(fit.residuals)
+    b = max((i for i in free if i != a), key=lambda i: grown[i])
+    return keys[a], keys[b]
 
 
-def write_command_csv(command, path, stop_time=1.0, step=1e-3):
-    """Sample the command-pressure curve for fmpy's --input-file (Pa absolute)."""
+def pareto(fit, pool, weights=PARETO_WEIGHTS, max_nfev=PARETO_NFEV):
+    """Points of the trade-off between the two figures of ``pareto_keys``: the fit rerun
+    from its optimum with the first figure's residual weighted (``identify.fit``, at most
+    ``max_nfev`` evaluations each): [(A, B, weight of A)], and the keys."""
+    ka, kb = pareto_keys(fit)
+    index = list(fit.keys).index(ka)
+    points = [(fit.figures[ka], fit.figures[kb], 1.0)]
+    for w in weights:
+        scale = np.ones(len(fit.keys))
+        scale[index] = math.sqrt(w)
+        refit = identify.fit(fit.family, [fit.theta], pool=pool, keys=fit.keys,
+                             max_nfev=max_nfev, scale=scale)
+        if refit.figures is not None:
+            points.append((refit.figures[ka], refit.figures[kb], w))
+    return points, (ka, kb)
+
+
+NULL_POINTS = (-0.2, -0.06, -0.02, 0.02, 0.06, 0.2)  # fractions of the span inside the bounds
+
+
+def cost_threshold(fit):
+    """Largest cost rise still compatible with the figures: 1.92 s^2 (a chi-square of one
+    degree of freedom at 95 %, 3.84 / 2, in residuals scaled by the misfit s >= 1)."""
+    return 1.92 * max(uncertainty.misfit_scale(fit), 1.0) ** 2
+
+
+def null_scan(fit, evaluator, pool):
+    """The full model along the weakest combination the figures leave free (if any):
+    [{"t": move of ln theta, "theta": SI, "cost": cost, "withheld": {key: value}}]."""
+    null = uncertainty.null_directions(fit)
+    if not null.size:
+        return []
+    direction = null[-1]
+    lo, hi = uncertainty.null_span(fit, direction)
+    ts = [f * (hi if f > 0 else -lo) for f in NULL_POINTS]
+    thetas = [fit.theta * np.exp(t * direction) for t in ts]
+    thetas = [np.clip(th, [u.lower for u in families.unknowns(fit.family)],
+                      [u.upper for u in families.unknowns(fit.family)]) for th in thetas]
+    results = evaluator.many([identify.to_unit(fit.family, th) for th in thetas])
+    jobs = [(fit.family, th) for th in thetas]
+    withheld = pool.map(_withheld_figures, jobs) if pool is not None else [
+        _withheld_figures(j) for j in jobs]
+    limit = fit.cost + cost_threshold(fit)
+    return [{"t": float(t), "theta": th.tolist(), "cost": 0.5 * float(r @ r),
+             "figures": figs, "withheld": w, "refused": figs is None,
+             "valid": figs is not None and 0.5 * float(r @ r) <= limit}
+            for t, th, (r, figs), w in zip(ts, thetas, results, withheld)]
+
+
+def lp_table(fit, caps=SLOPE_CAPS):
+    """[(slope cap bar/s, smallest rate at 15 mm m/s)] for the fit's m, A_piston, supply."""
+    params = families.candidate(fit.family, fit.theta).params
+    w = math.sqrt(params.k / params.m)
+    p_supply = fit.values.get("p_supply", 50e5)
+    p_crack = params.p_ambient + params.crack_pressure_gauge()
+    u_max = params.A_piston * (p_supply - p_crack) / params.m
+    rows = []
+    for cap in caps + (math.inf,):
+        rate = None if math.isinf(cap) else params.A_piston * cap * 1e5 / params.m
+        v, t1, _ = lp_bound.minimum_rate(w, dt=2.5e-4, rate_cap=rate, u_max=u_max,
+                                         t1_grid=np.arange(0.010, 0.0236, 0.0005))
+        rows.append((cap, v, t1))
+    return rows, {"m": params.m, "A_piston": params.A_piston, "p_supply": p_supply,
+                  "u_max": u_max, "omega": w}
+
+
+def write_command_csv(history, path, stop_time=1.5, step=1e-3, times=None):
+    """The history for fmpy's --input-file: time, p_command, p_upstream (Pa absolute).
+
+    Sampled every ``step`` plus at ``times`` (a table's own points, so that fmpy's linear
+    interpolation reproduces a tabulated history exactly).
+    """
+    grid = set(float(t) for t in np.round(np.arange(0.0, stop_time + step / 2, step), 9))
+    if times is not None:
+        grid |= {float(t) for t in times if t <= stop_time}
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="", encoding="utf-8") as stream:
         writer = csv.writer(stream)
-        writer.writerow(["time", "p_command"])
-        for t in np.round(np.arange(0.0, stop_time + step / 2, step), 9):
-            writer.writerow([f"{t:.6f}", f"{command(float(t)):.3f}"])
+        writer.writerow(["time", "p_command", "p_upstream"])
+        for t in sorted(grid):
+            writer.writerow([repr(t), repr(float(history(t))), f"{STANDARD_UPSTREAM_PRESSURE:.1f}"])
+
+
+def run(workers=2, log=_log, families_to_fit=families.FAMILIES, max_nfev=MAX_NFEV,
+        starts=None):
+    """Everything valve-calibrate computes, as a dict (no files written)."""
+    started = time.perf_counter()
+    timing = {}
+    with Pool(workers) as pool:
+        fits = {}
+        for family in families_to_fit:
+            t0 = time.perf_counter()
+            fits[family] = identify.fit(family, (starts or STARTS)[family], pool=pool,
+                                        max_nfev=max_nfev)
+            timing[f"fit {family}"] = time.perf_counter() - t0
+            log(f"{family}: cost {fits[family].cost:.6g}, {fits[family].evaluations} "
+                f"evaluations, {timing[f'fit {family}']:.0f} s")
+        comparison = {}
+        for family, fit in fits.items():
+            chi2, aic, bic = information_criteria(fit)
+            comparison[family] = {"cost": fit.cost, "chi2": chi2, "aic": aic, "bic": bic,
+                                  "unknowns": fit.values, "on_bound": fit.on_bound(),
+                                  "figures": fit.figures, "residuals": fit.residuals.tolist(),
+                                  "evaluations": fit.evaluations, "message": fit.message,
+                                  "starts": fit.history}
+        chosen = min(fits, key=lambda f: comparison[f]["bic"])
+        fit = fits[chosen]
+        t0 = time.perf_counter()
+        evaluator = identify.Evaluator(chosen, fit.keys, pool)
+        prof = uncertainty.profiles(fit, evaluator)
+        timing["profiles"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        front, front_keys = pareto(fit, pool)
+        timing["pareto"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        preds = predictions(fit, pool, log)
+        timing["predictions"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        scan = null_scan(fit, evaluator, pool)
+        timing["unidentified combination"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    J, sv, vt = uncertainty.sensitivity(fit)
+    reps = uncertainty.bootstrap(fit)
+    scale = uncertainty.misfit_scale(fit)
+    unc = {
+        "singular_values": sv.tolist(), "right_singular_vectors": vt.tolist(),
+        "linear_std_log": uncertainty.linear_std(fit).tolist(),
+        "verdicts": uncertainty.verdicts(fit), "misfit_scale": scale,
+        "ranges_rounding": uncertainty.ranges(fit, reps),
+        "ranges_misfit": uncertainty.ranges(fit, reps, scale=max(scale, 1.0)),
+        "profiles": prof, "bootstrap": {"replicates": uncertainty.N_BOOTSTRAP,
+                                        "seed": uncertainty.SEED},
+    }
+    for key, pred in preds.items():
+        grad = np.array(pred["gradient_log"])
+        pred["range_rounding"] = [pred["value"] + d for d in uncertainty.propagate(grad, reps)]
+        pred["range_misfit"] = [pred["value"] + d for d in
+                                uncertainty.propagate(grad, reps, max(scale, 1.0))]
+        # along the combination the figures leave free, as far as the bounds allow
+        along = [pred["value"]] + [p["withheld"][key] for p in scan
+                                   if p["valid"] and p["withheld"].get(key) is not None]
+        pred["range_unidentified"] = [min(along), max(along)]
+        pred["range"] = [min(pred["range_misfit"][0], min(along) + pred["range_misfit"][0]
+                             - pred["value"]),
+                         max(pred["range_misfit"][1], max(along) + pred["range_misfit"][1]
+                             - pred["value"])]
+    unc["null_scan"] = [{k: v for k, v in p.items() if k != "figures"} for p in scan]
+    unc["null_direction"] = (uncertainty.null_directions(fit)[-1].tolist()
+                             if uncertainty.null_directions(fit).size else None)
+    unc["ranges_unidentified"] = {}
+    for j, u in enumerate(families.unknowns(fit.family)):
+        values = [fit.theta[j]] + [p["theta"][j] for p in scan if p["valid"]]
+        unc["ranges_unidentified"][u.name] = [min(values), max(values)]
+    lp_rows, lp_setting = lp_table(fit)
+    timing["uncertainty and LP"] = time.perf_counter() - t0
+    cand = families.candidate(chosen, fit.theta)
+    plaus = {family: plausibility.check(families.candidate(family, f.theta).params)
+             for family, f in fits.items()}
+    timing["total"] = time.perf_counter() - started
+    return {"fits": fits, "comparison": comparison, "chosen": chosen, "candidate": cand,
+            "uncertainty": unc, "predictions": preds, "pareto": front, "pareto_keys": front_keys,
+            "pareto_nfev": PARETO_NFEV, "cost_threshold": cost_threshold(fit), "lp": lp_rows,
+            "lp_setting": lp_setting, "plausibility": plaus, "timing": timing}
+
+
+def calibration_record(result):
+    """The JSON written to reference_calibration.json (defaults of the model and the FMU)."""
+    fit = result["fits"][result["chosen"]]
+    cand = result["candidate"]
+    params = cand.params
+    unknowns = families.unknowns(fit.family)
+    return {
+        "about": "Identified by valve-calibrate (src/valve_tools/calibrate.py); see "
+                 "docs/calibration.md and docs/calibration-results.md",
+        "identified": {"m": params.m, "A_piston": params.A_piston, "A_stem": params.A_stem,
+                       "A_piston1": params.A_piston1, "x_c": params.x_c},
+        "family": fit.family,
+        "unknowns": fit.values,
+        "bounds": {u.name: [u.lower, u.upper] for u in unknowns},
+        "on_bound": fit.on_bound(),
+        "derived": {"D_piston": fit.values["D_piston"], "D_stem": fit.values["D_stem"],
+                    "x_c": params.x_c, "preload": params.k * params.x_c},
+        "command_pressure": cand.command_block(),
+        "internal_step": INTERNAL_STEP,
+        "weights": {"rule": "residual = (ours - paper) / (half the last printed digit)",
+                    "scales": {t.key: t.scale for t in objective.TARGETS}},
+        "figures": fit.figures,
+        "comparison": {f: {k: v for k, v in c.items() if k in ("cost", "chi2", "aic", "bic",
+                                                              "unknowns", "on_bound")}
+                       for f, c in result["comparison"].items()},
+        "uncertainty": {k: v for k, v in result["uncertainty"].items()
+                        if k not in ("profiles", "right_singular_vectors")},
+        "predictions": {k: {kk: vv for kk, vv in v.items() if kk != "gradient_log"}
+                        for k, v in result["predictions"].items()},
+        "solver": {"method": "scipy.optimize.least_squares (trf), forward-difference "
+                             "Jacobian", "message": fit.message,
+                   "evaluations": fit.evaluations, "cost": fit.cost},
+    }
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--h", type=float, default=1e-5, help="internal RK4 step, s")
+    parser.add_argument("--workers", type=int, default=2,
+                        help="processes evaluating the model (default %(default)s)")
     parser.add_argument("--quiet", action="store_true")
-    parser.add_argument("--markdown-only", action="store_true",
-                        help="only rewrite docs/calibration-results.md from the stored JSON")
+    parser.add_argument("--generic-starts", action="store_true",
+                        help="fit from the generic start points (GENERIC_STARTS) with up to "
+                             f"{identify.MAX_NFEV} evaluations each: how STARTS were found "
+                             "(about an hour)")
+    parser.add_argument("--csv-only", action="store_true",
+                        help="only rewrite the example CSV from the stored JSON")
     args = parser.parse_args(argv)
-    if args.markdown_only:
-        write_results_markdown(load_calibration(), RESULTS_MD)
-        return
+    log = (lambda _m: None) if args.quiet else _log
+    if args.csv_only:
+        cal = load_calibration()
+        history = reference_history(cal)
+        write_command_csv(history, EXAMPLE_CSV, times=getattr(history, "times", None))
+        return 0
+    from . import calibration_report
     started = time.perf_counter()
-    result, evaluations = identify(args.h, verbose=not args.quiet)
-    print(f"identified in {time.perf_counter() - started:.0f} s", file=sys.stderr)
-    cal = write_results(result.x, args.h, result, evaluations)
-    print(json.dumps({k: cal[k] for k in ("unknowns", "identified", "command_pressure",
-                                          "figures", "solver")}, indent=2))
+    if args.generic_starts:
+        result = run(args.workers, log, max_nfev=identify.MAX_NFEV, starts=GENERIC_STARTS)
+    else:
+        result = run(args.workers, log)
+    record = calibration_record(result)
+    Path(CALIBRATION_FILE).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+    history = reference_history(record)
+    write_command_csv(history, EXAMPLE_CSV, times=getattr(history, "times", None))
+    calibration_report.write(result, record, RESULTS_MD, IMG)
+    log(f"valve-calibrate: {time.perf_counter() - started:.0f} s; timings "
+        + ", ".join(f"{k} {v:.0f} s" for k, v in result["timing"].items()))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -20,7 +20,7 @@ from . import families, objective
 DIFF_STEP = 1e-4  # forward-difference step in the scaled unknowns
 #: Termination: a relative change of the cost below FTOL, or of the unknowns below XTOL
 #: (in the scaled unknowns), or MAX_NFEV evaluations of the residuals.
-FTOL, XTOL, MAX_NFEV = 1e-8, 1e-8, 60
+FTOL, XTOL, MAX_NFEV = 1e-8, 1e-8, 40
 
 
 def _log_scaled(u):
@@ -87,8 +87,10 @@ class FitResult:
 class Evaluator:
     """Cached evaluations of one family's residuals, the Jacobian columns in parallel."""
 
-    def __init__(self, family, keys=objective.TARGET_KEYS, pool=None, verbose=False):
+    def __init__(self, family, keys=objective.TARGET_KEYS, pool=None, verbose=False,
+                 scale=None):
         self.family, self.keys, self.pool, self.verbose = family, tuple(keys), pool, verbose
+        self.scale = None if scale is None else np.asarray(scale, dtype=float)
         self.cache = {}
         self.calls = 0
 
@@ -109,6 +111,8 @@ class Evaluator:
 
     def residuals(self, z):
         r, _ = self.many([z])[0]
+        if self.scale is not None:
+            r = r * self.scale
         if self.verbose:
             print(f"  {self.family}: eval {self.calls:4d} cost {0.5 * float(r @ r):.6g} at "
                   + " ".join(f"{x:.6g}" for x in from_unit(self.family, z)),
@@ -125,17 +129,23 @@ class Evaluator:
             steps.append(step)
         points = [z] + [z + s for s in steps]
         values = self.many(points)
-        r0 = values[0][0]
-        return np.column_stack([(values[j + 1][0] - r0) / steps[j][j] for j in range(z.size)])
+        scale = 1.0 if self.scale is None else self.scale
+        r0 = values[0][0] * scale
+        return np.column_stack([(values[j + 1][0] * scale - r0) / steps[j][j]
+                                for j in range(z.size)])
 
     def figures(self, z):
         return self.many([z])[0][1]
 
 
 def fit(family, starts, pool=None, keys=objective.TARGET_KEYS, verbose=False,
-        max_nfev=MAX_NFEV):
-    """Best least-squares fit of ``family`` over the start points (SI vectors)."""
-    ev = Evaluator(family, keys, pool, verbose)
+        max_nfev=MAX_NFEV, scale=None):
+    """Best least-squares fit of ``family`` over the start points (SI vectors).
+
+    ``scale``: factors on the residuals (a reweighted fit, e.g. for a Pareto front); the
+    result's residuals and Jacobian include them.
+    """
+    ev = Evaluator(family, keys, pool, verbose, scale)
     best, tried = None, []
     for start in starts:
         z0 = to_unit(family, np.asarray(start, dtype=float))

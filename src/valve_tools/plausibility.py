@@ -32,7 +32,8 @@ def wahl(index):
 
 
 def spring_design(k, x_c, x_stroke, bore, stem):
-    """Least-stressed spring that fits, as a dict (None if no wire and coil fit at all).
+    """The shortest spring that fits within the limits (else the least-stressed one that
+    fits), as a dict (None if no wire and coil fit at all).
 
     Scans wire diameters d and mean coil diameters D; keys: d, D, coils, stress (Pa),
     free_length (m), ok (stress, coils and length within the limits).
@@ -53,7 +54,7 @@ def spring_design(k, x_c, x_stroke, bore, stem):
             stress = 8.0 * force * D * wahl(index) / (math.pi * d ** 3)
             free = (coils + 2.0) * d + x_c + 1.1 * x_stroke
             ok = stress <= TAU_ADMISSIBLE and coils >= 3.0 and free <= FREE_LENGTH_MAX
-            key = (not ok, stress)
+            key = (not ok, free if ok else stress)
             if best is None or key < best[0]:
                 best = (key, {"d": d, "D": D, "coils": coils, "stress": stress,
                               "free_length": free, "ok": ok, "force": force})

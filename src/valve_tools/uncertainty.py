@@ -56,8 +56,33 @@ def misfit_scale(fit):
     return math.sqrt(float(fit.residuals @ fit.residuals) / max(n - p, 1))
 
 
-def _pseudo_inverse(J, rcond=1e-10):
-    return np.linalg.pinv(J, rcond=rcond)
+#: Singular values below this (residual units per unit change of ln theta: moving along
+#: the combination by a factor e changes no figure by half a printed digit) mark
+#: combinations the figures do not determine; the linearised refits leave them out and
+#: ``null_directions`` scans them with the full model instead.
+CUTOFF = 1.0
+
+
+def _pseudo_inverse(J):
+    s = np.linalg.svd(J, compute_uv=False)
+    return np.linalg.pinv(J, rcond=min(1.0, CUTOFF / s[0]) if s[0] > 0 else 1.0)
+
+
+def null_directions(fit):
+    """Right singular vectors (rows, in ln theta) whose singular value is below ``CUTOFF``."""
+    _, s, vt = sensitivity(fit)
+    return vt[s < CUTOFF]
+
+
+def null_span(fit, direction):
+    """(t_low, t_high): how far ln theta can move along ``direction`` inside the bounds."""
+    lo, hi = -np.inf, np.inf
+    for u, x, c in zip(families.unknowns(fit.family), fit.theta, direction):
+        if abs(c) < 1e-12:
+            continue
+        a, b = math.log(u.lower / x) / c, math.log(u.upper / x) / c
+        lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
+    return lo, hi
 
 
 def bootstrap(fit, n=N_BOOTSTRAP, seed=SEED):
@@ -74,11 +99,14 @@ def bootstrap(fit, n=N_BOOTSTRAP, seed=SEED):
 
 
 def ranges(fit, replicates, scale=1.0, level=0.95):
-    """{unknown: (low, high)} SI, the central ``level`` of theta exp(scale * replicate)."""
+    """{unknown: (low, high)} SI, the central ``level`` of theta exp(scale * replicate),
+    clipped to the plausibility bounds."""
     lo_q, hi_q = 50.0 * (1.0 - level), 50.0 * (1.0 + level)
     out = {}
     for j, u in enumerate(families.unknowns(fit.family)):
-        values = fit.theta[j] * np.exp(scale * replicates[:, j])
+        # a refit cannot leave the plausibility bounds
+        values = np.clip(fit.theta[j] * np.exp(np.clip(scale * replicates[:, j], -50.0, 50.0)),
+                         u.lower, u.upper)
         out[u.name] = (float(np.percentile(values, lo_q)), float(np.percentile(values, hi_q)))
     return out
 
@@ -86,21 +114,26 @@ def ranges(fit, replicates, scale=1.0, level=0.95):
 def linear_std(fit):
     """Linearised standard deviation of each ln theta_j for uniform rounding (variance 1/3)."""
     J, _, _ = sensitivity(fit)
-    cov = _pseudo_inverse(J.T @ J) / 3.0
-    return np.sqrt(np.maximum(np.diag(cov), 0.0))
+    pinv = _pseudo_inverse(J)  # the bootstrap's refit operator
+    return np.sqrt(np.sum(pinv ** 2, axis=1) / 3.0)
 
 
 def verdicts(fit, threshold=0.1):
-    """{unknown: text}: determined or not, from the linearised std of ln theta and the bounds.
+    """{unknown: text}: determined or not, from the singular vectors and the linearised std.
 
-    Not determined where the rounding alone lets ln theta move by more than ``threshold``
-    (about 10 %), or the range reaches across the whole plausibility interval.
+    Not determined where the unknown takes part (component above 0.2) in a combination the
+    figures do not determine (``null_directions``), or the rounding alone lets ln theta
+    move across a quarter of its plausibility interval; weakly determined above
+    ``threshold`` (about 10 %).
     """
     std = linear_std(fit)
+    null = null_directions(fit)
     out = {}
-    for u, s, x in zip(families.unknowns(fit.family), std, fit.theta):
+    for j, (u, s, x) in enumerate(zip(families.unknowns(fit.family), std, fit.theta)):
         span = math.log(u.upper / u.lower)
-        if s > 0.25 * span:
+        if null.size and np.max(np.abs(null[:, j])) > 0.2:
+            out[u.name] = "not determined (in a combination the figures leave free)"
+        elif s > 0.25 * span:
             out[u.name] = "not determined (flat over the bounds)"
         elif s > threshold:
             out[u.name] = f"weakly determined (+-{100 * s:.0f} % from rounding)"
@@ -129,10 +162,9 @@ def profile_points(fit, j, steps=PROFILE_POINTS):
     for step in steps:
         d = np.zeros(J.shape[1])
         d[j] = step * max(std[j], 0.01)
-        # minimise |r + J d|^2 over the other components
+        # minimise |r + J d|^2 over the other components (free combinations left out)
         rhs = -(fit.residuals + J[:, j] * d[j])
-        sol, *_ = np.linalg.lstsq(J[:, others], rhs, rcond=None)
-        d[others] = sol
+        d[others] = _pseudo_inverse(J[:, others]) @ rhs
         z = np.clip(z0 + d * dz_dlog, 0.0, 1.0)
         points.append(z)
         moves.append(d[j])
