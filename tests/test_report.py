@@ -166,8 +166,8 @@ def test_command_csv_deviation_is_given_at_and_between_its_samples(quick_report)
 def test_report_states_assumptions_and_known_differences(quick_report):
     markdown = (quick_report / "report.md").read_text(encoding="utf-8")
     for text in ("## Assumptions", "Identified", "Chosen", "first-order rise",
-                 "## Known differences from the paper", "1.69 m/s", "0.5776 s",
-                 "Table 3's right-hand column is withheld", "opening duration"):
+                 "## Known differences from the paper", "linear programme", "0.5776 s",
+                 "Part of Table 3 is withheld", "Table 3: effect", "opening duration"):
         assert text in markdown, text
     # every definition of metrics.py is quoted
     for item in report.metric_definitions():
@@ -215,3 +215,26 @@ def test_no_oil_note_gives_the_first_arrival_and_the_held_instant(quick_report, 
         assert data["figures"]["duration_no_oil"] == pytest.approx(fig.duration, rel=1e-12)
     else:
         assert note is None, note
+
+
+def test_table3_gives_published_rows_against_ours_and_predictions_for_the_withheld(quick_report):
+    from valve_tools.reference import TABLE_3
+    data = json.loads((quick_report / "report.json").read_text(encoding="utf-8"))
+    markdown = (quick_report / "report.md").read_text(encoding="utf-8")
+    study = data["table3"]
+    effects = {(r["key"], r["reading"]): r["effect"] for r in study["rows"]}
+    predictions = data["calibration"]["predictions"]
+    for row in TABLE_3:
+        reading = {"k": "x_c", "p_upstream": "absolute"}.get(row.quantity)
+        ours = effects[(row.key, reading)]
+        assert ours is not None and (ours < 0) == (row.quantity != "x_air"), row.key
+        assert table_cell(markdown, row.label, 2) == f"{100 * ours:+.2f} %"
+        if row.withheld:
+            assert table_cell(markdown, row.label, 1) == "withheld"
+            pred = predictions[row.key if reading is None else f"{row.key}:{reading}"]
+            assert table_cell(markdown, row.label, 4).startswith(f"{100 * pred['value']:+.2f} %")
+        else:
+            assert table_cell(markdown, row.label, 1) == f"{100 * row.effect:+.2f} %"
+    # the FMU and the calibration's plain-model prediction agree on a withheld row
+    pred = predictions["table3_rho_oil_30"]["value"]
+    assert effects[("table3_rho_oil_30", None)] == pytest.approx(pred, abs=2e-3)

@@ -271,7 +271,7 @@ def command_pressure_figure(csv_time, csv_pc, held_time, held_pc, p_ambient, cra
         inset.legend(fontsize=6, loc="upper left")
         inset.grid(True, alpha=0.3)
     return _finish_single(
-        fig, ax, "Paper Fig. 6: command-pressure profile, as reconstructed (first-order rise)",
+        fig, ax, "Paper Fig. 6: command-pressure profile, as reconstructed (valve-calibrate)",
         "upper left", 7, path)
 
 

@@ -36,7 +36,7 @@ import numpy as np
 from . import validate
 from .fmu_run import simulate
 from .metrics import OIL_PHASE, FULLY_OPEN, measure_opening
-from .reference import ALL_FIGURES, CASES, TABLE_1, TABLE_2, TABLE_4
+from .reference import ALL_FIGURES, CASES, TABLE_1, TABLE_2, TABLE_3, TABLE_4
 
 REPO = Path(__file__).resolve().parents[2]
 CALIBRATION_MEMBER = "resources/valve_model/reference_calibration.json"
@@ -347,6 +347,110 @@ def comm_step_study(fmu, command_csv, settings, runs, study, log=_log):
     return out
 
 
+# --- Table 3 -------------------------------------------------------------------------
+#: The readings of Table 3 the calibration adopts (first) and the alternatives reported.
+TABLE3_READINGS = {"k": ("x_c", "preload"), "p_upstream": ("absolute", "gauge")}
+
+
+def table3_cases(params):
+    """[(row key, reading, start values, upstream Pa abs)] of every Table 3 row.
+
+    ``params``: the FMU's reference parameters (SI). Readings: k with x_c held or the
+    preload k x_c held; p_upstream reduced as absolute or as gauge pressure.
+    """
+    from valve_model import STANDARD_UPSTREAM_PRESSURE as P_UP
+    out = []
+    for row in TABLE_3:
+        scale = 1.0 + row.fraction
+        if row.quantity == "k":
+            k = scale * params["k"]
+            out.append((row.key, "x_c", {"k": k}, P_UP))
+            out.append((row.key, "preload", {"k": k, "x_c": params["k"] * params["x_c"] / k},
+                        P_UP))
+        elif row.quantity == "p_upstream":
+            out.append((row.key, "absolute", {}, scale * P_UP))
+            amb = params["p_ambient"]
+            out.append((row.key, "gauge", {}, amb + scale * (P_UP - amb)))
+        else:
+            out.append((row.key, None, {row.quantity: scale * params[row.quantity]}, P_UP))
+    return out
+
+
+def table3_study(fmu, curve, settings, params, log=_log):
+    """Every Table 3 row through the FMU (fresh processes): duration and effect per reading.
+
+    The command pressure is the bundled history sampled at the communication points (the
+    CSV cannot carry a varied upstream pressure), the baseline run the same way.
+    """
+    started = time.perf_counter()
+
+    def duration(start_values, p_up):
+        traj = simulate(fmu, curve, p_up, stop_time=settings.stop_time,
+                        output_interval=settings.reference_step,
+                        start_values=dict(start_values), fresh_process=True)
+        return measure_opening(traj).duration
+
+    from valve_model import STANDARD_UPSTREAM_PRESSURE
+    base = duration({}, STANDARD_UPSTREAM_PRESSURE)
+    rows = []
+    for key, reading, start_values, p_up in table3_cases(params):
+        d = duration(start_values, p_up)
+        rows.append({"key": key, "reading": reading, "start_values": start_values,
+                     "p_upstream": p_up, "duration": d,
+                     "effect": None if d is None or base is None else d / base - 1.0})
+    log(f"  Table 3: {len(rows) + 1} runs, {time.perf_counter() - started:.1f} s")
+    return {"baseline_duration": base, "rows": rows,
+            "communication_step": settings.reference_step}
+
+
+def _table3(doc, ctx):
+    from .reference import TABLE_3_ROWS
+    study, bundled = ctx["table3"], ctx["bundled"]
+    predictions = bundled.get("predictions", {})
+    doc.heading(2, "Table 3: the paper's parameter study")
+    doc.para("Each quantity reduced from the standard reference (4 mm, x_air = 15 mm, "
+             "k = 77,000 N/m, rho_oil = 1960 kg/m3, 5 bar absolute upstream), one at a time, "
+             "under the same command-pressure history; the effect is the relative change of "
+             "the opening duration, measured through this FMU (baseline "
+             f"{_num(study['baseline_duration'], '.5f')} s, communication step "
+             f"{study['communication_step']:g} s). Readings adopted by the calibration: the "
+             "spring row with the pre-compression x_c held (same hardware), the upstream row "
+             "as absolute pressure (the paper states 5 bar absolute); the other reading is "
+             "given beside. Withheld rows (our copy of the paper keeps them as an independent "
+             "check) show the calibration's prediction with its 95 % ranges (figures' "
+             "rounding / model misfit; `docs/calibration-results.md`).")
+    by = {}
+    for r in study["rows"]:
+        by[(r["key"], r["reading"])] = r["effect"]
+    rows = []
+    for row in TABLE_3:
+        readings = TABLE3_READINGS.get(row.quantity, (None,))
+        ours = by.get((row.key, readings[0]))
+        other = "-" if len(readings) == 1 else (
+            f"{readings[1]}: {_num(None if by.get((row.key, readings[1])) is None else 100 * by[(row.key, readings[1])], '+.2f')} %")
+        if row.withheld:
+            pkey = row.key if len(readings) == 1 else f"{row.key}:{readings[0]}"
+            pred = predictions.get(pkey)
+            paper = "withheld"
+            if pred:
+                lo, hi = pred["range_rounding"]
+                lo2, hi2 = pred["range_misfit"]
+                prediction = (f"{100 * pred['value']:+.2f} % ({100 * lo:+.2f} to {100 * hi:+.2f}; "
+                              f"{100 * lo2:+.2f} to {100 * hi2:+.2f})")
+            else:
+                prediction = "-"
+            diff = "-"
+        else:
+            paper = f"{100 * row.effect:+.2f} %"
+            prediction = "-"
+            diff = "-" if ours is None else f"{100 * (ours - row.effect):+.2f} pp"
+        rows.append((TABLE_3_ROWS[row.key].label, paper,
+                     "-" if ours is None else f"{100 * ours:+.2f} %", diff, prediction, other))
+    doc.table(("row", "paper", "this FMU", "diff. to paper", "prediction (ranges)",
+               "other reading"), rows,
+              "Table 3: effect of each reduction on the opening duration (4 mm)")
+
+
 # --- provenance and assumptions -------------------------------------------------------
 def fmu_provenance(fmu):
     from fmpy import read_model_description
@@ -373,12 +477,9 @@ def git_commit():
 
 
 def command_curve(calibration):
-    from valve_model import FirstOrderRise
-    curve = dict(calibration["command_pressure"])
-    model = curve.pop("model", "first_order_rise")
-    if model != "first_order_rise":
-        raise ValueError(f"unknown command-pressure model {model!r}")
-    return FirstOrderRise(**curve)
+    """The calibration's reference command-pressure history (``command.reference_history``)."""
+    from valve_model.command import reference_history
+    return reference_history(calibration)
 
 
 def read_csv(path):
@@ -602,7 +703,7 @@ def build_report(fmu, output, command_csv=None, quick=False, log=_log):
         if not Path(command_csv).is_file():
             from .calibrate import write_command_csv
             command_csv = output / "reference_command_pressure.csv"
-            write_command_csv(curve, command_csv)
+            write_command_csv(curve, command_csv, times=getattr(curve, "times", None))
             csv_note = (f"`{validate.DEFAULT_CSV.relative_to(REPO)}` does not exist in the "
                         "repository; the report sampled the FMU's bundled command-pressure "
                         "curve every 1 ms into `reference_command_pressure.csv` in this folder "
@@ -615,6 +716,7 @@ def build_report(fmu, output, command_csv=None, quick=False, log=_log):
     figures, runs, per_case = run_cases(fmu, command_csv, settings, log)
     study = step_study(fmu, command_csv, settings, runs["4mm"], log)
     comm_study = comm_step_study(fmu, command_csv, settings, runs, study, log)
+    table3 = table3_study(fmu, curve, settings, runs["4mm"].extra["parameters"], log)
 
     # figures (PNG)
     started = time.perf_counter()
@@ -632,7 +734,7 @@ def build_report(fmu, output, command_csv=None, quick=False, log=_log):
     pngs["fig6"] = plots.command_pressure_figure(
         csv_t, csv_p, ref.time, ref.p_command, ref.p_ambient, CRACK_PRESSURE_GAUGE, openings,
         output / "fig6_command_pressure.png", min(t_end6, float(ref.time[-1])),
-        supply=curve.p_supply).name
+        supply=getattr(curve, "p_supply", None)).name
     pngs["fig7"] = plots.step_study_figure(study, output / "fig7_step_study.png").name
     fills = [(label, runs[case], per_case[case], held_later(runs[case], per_case[case]))
              for label, case in (("no oil (x_air = 30 mm)", "no_oil"),
@@ -647,7 +749,7 @@ def build_report(fmu, output, command_csv=None, quick=False, log=_log):
         "command_csv": command_csv, "csv_note": csv_note, "csv_mismatch": csv_mismatch,
         "csv_between": csv_between,
         "figures": figures, "runs": runs, "per_case": per_case, "study": study,
-        "comm_study": comm_study, "pngs": pngs, "elapsed": elapsed,
+        "comm_study": comm_study, "table3": table3, "pngs": pngs, "elapsed": elapsed,
         "specs": SPECS,
         "repo_calibration": _repo_calibration(), "commit": git_commit(),
     }
@@ -679,6 +781,7 @@ def report_data(ctx):
                   for case, fig in ctx["per_case"].items()},
         "step_study": study,
         "communication_steps": ctx["comm_study"],
+        "table3": ctx["table3"],
         "pngs": ctx["pngs"],
         "seconds": round(ctx["elapsed"], 1),
     }
@@ -735,6 +838,7 @@ def compose(ctx):
 
     _summary(doc, ctx)
     _tables(doc, ctx)
+    _table3(doc, ctx)
     _plots(doc, ctx)
     _step_section(doc, ctx)
     _assumptions(doc, ctx, params4, params2)
@@ -995,7 +1099,9 @@ def _assumptions(doc, ctx, params4, params2):
     if "unknowns" in bundled:
         items.append("Free unknowns of the fit: " + ", ".join(
             f"{k} = {v:.6g}" for k, v in bundled["unknowns"].items())
-            + (f" (bounds {bundled['bounds']})" if "bounds" in bundled else "") + ".")
+            + (f" (bounds {bundled['bounds']})" if "bounds" in bundled else "")
+            + (f"; on a plausibility bound: {', '.join(bundled['on_bound'])}"
+               if bundled.get("on_bound") else "") + ".")
     if "chosen" in bundled:
         items.append("**Chosen** (not identifiable from the published figures): "
                      + ", ".join(f"{k} = {v:g}" for k, v in bundled["chosen"].items()) + ".")
@@ -1005,23 +1111,40 @@ def _assumptions(doc, ctx, params4, params2):
         f"**Chosen**: the internal step h = {bundled.get('internal_step', params4['h']):g} s "
         f"(the paper used {PAPER_STEP:g} s; see the step-size study).",
     ]
-    if "weights" in bundled:
+    weights = bundled.get("weights")
+    if isinstance(weights, dict) and "rule" in weights:
+        items.append(f"Weights of the calibration: {weights['rule']}; residual units "
+                     + ", ".join(f"{k} {v:.3g}" for k, v in weights.get("scales", {}).items())
+                     + ".")
+    elif weights:
         items.append("Weights of the calibration on the relative errors: " + ", ".join(
-            f"{k} {v:g}" for k, v in bundled["weights"].items()) + ".")
+            f"{k} {v:g}" for k, v in weights.items()) + ".")
     if "solver" in bundled:
         sol = bundled["solver"]
         items.append(f"Solver: {sol.get('method')}, {sol.get('evaluations')} evaluations, "
                      f"final cost {sol.get('cost')}: {sol.get('message')}")
     doc.bullets(items)
     doc.heading(3, "Command pressure (the paper's Fig. 6 is not published)")
-    doc.para(f"Reconstructed as a first-order rise from the initial pressure towards a supply "
-             f"pressure, p_c(t) = p_supply - (p_supply - p_initial) exp(-(t - t_start) / tau), "
-             f"with p_supply = {cp['p_supply'] * 1e-5:.4g} bar absolute, tau = {cp['tau']:.4g} s, "
-             f"p_initial = {cp['p_initial'] * 1e-5:.4g} bar, t_start = {cp['t_start']:g} s "
-             f"(`{cp.get('model')}` in the calibration file; identified together with the "
-             f"valve's unknowns). The same history drives every case, as in the paper "
-             f"(\"the variation of command pressure with time ... remains same as that shown "
-             f"in Fig. 6\").")
+    model = cp.get("model")
+    if model == "first_order_rise":
+        shape = (f"a first-order rise from the initial pressure towards a supply pressure, "
+                 f"p_c(t) = p_supply - (p_supply - p_initial) exp(-(t - t_start) / tau), with "
+                 f"p_supply = {cp['p_supply'] * 1e-5:.4g} bar absolute, tau = {cp['tau']:.4g} s")
+    elif model == "two_stage_rise":
+        shape = (f"a two-stage rise (a fast fill towards p_mid = {cp['p_mid'] * 1e-5:.4g} bar "
+                 f"with tau_fast = {cp['tau_fast']:.4g} s plus a slow rise towards p_supply = "
+                 f"{cp['p_supply'] * 1e-5:.4g} bar with tau_slow = {cp['tau_slow']:.4g} s)")
+    else:
+        shape = (f"the command chamber filled from a supply at {cp['p_supply'] * 1e-5:.4g} bar "
+                 f"absolute through a restriction (C A = {cp['conductance'] * 1e6:.4g} mm2, "
+                 f"choked and subsonic flow) into a dead volume of {cp['volume'] * 1e6:.4g} cm3 "
+                 f"that grows with the piston (A_piston x), computed with the 4 mm reference "
+                 f"test's motion and frozen as a table of {len(cp['table']['time'])} points")
+    doc.para(f"Reconstructed as {shape} (`{model}` in the calibration file; identified "
+             f"together with the valve's unknowns and chosen by BIC among a first-order rise, "
+             f"a two-stage rise and the coupled chamber, see `docs/calibration.md`). The same "
+             f"history drives every case, as in the paper (\"the variation of command "
+             f"pressure with time ... remains same as that shown in Fig. 6\").")
     doc.heading(3, "Definitions of the measured figures (`valve_tools/metrics.py`)")
     doc.bullets(metric_definitions())
 
@@ -1054,28 +1177,27 @@ def _differences(doc, ctx, params4, params2):
     model2 = model_parameters(params2)
     check2 = study.get("check_2mm") or {}
     items = [
-        "**Table 2's 1.31 m/s and Table 4's 0.024 s cannot both be met.** Under Eq. (11) with "
-        "c = 0 in the air phase no non-decreasing command-pressure history gives both a rate "
-        "of 1.31 m/s on arrival at x = 15 mm and a no-oil opening of 0.024 s: even a step in "
-        "force at the crack instant needs at least about 1.69 m/s at 15 mm for a 0.024 s "
-        "full stroke (the project's notes on the paper, checked by simulation). A calibration "
-        "has to trade the two off"
-        + (f" (weights: rate {weights.get('rate_end_phase1_4mm')}, no-oil duration "
-           f"{weights.get('duration_no_oil')})" if weights else "")
+        "**Table 2's 1.31 m/s and Table 4's 0.024 s.** Both share the air-phase motion up "
+        "to 15 mm. Under Eq. (11) with c = 0 that motion is linear in the command history's "
+        "increments, so the smallest rate at 15 mm for a 0.024 s no-oil opening is a linear "
+        "programme (`valve_tools.lp_bound`, `docs/calibration.md`): with the command "
+        "pressure's slope limited to a few hundred bar/s it stays well above 1.31 m/s (a "
+        "linear rise gives about 2 m/s); only short, steep segments after the passage at "
+        "15 mm let both hold. The calibration weighs each figure by its printed digits"
         + f"; here the rate is {_num(rate1, '.3f')} m/s ({_num(_rel(rate1, 1.31), '+.1f')} %) "
           f"and the no-oil duration {_num(no_oil, '.4f')} s "
           f"({_num(_rel(no_oil, 0.024), '+.1f')} %).",
-        f"**The 2 mm phase-two rate (0.02 m/s) is incompatible with the 0.5776 s duration.** "
-        f"As a mean rate over the {stroke2:g} mm of phase 2 it takes "
-        f"{stroke2 * 1e-3 / 0.02:.2f} s (0.6 s even at 0.025 m/s, the largest value that rounds "
-        f"to 0.02), "
-        f"longer than the whole published 2 mm opening; no model can match both. It is "
-        f"reported, not fitted; ours is {_num(figures.get('rate_phase2_2mm'), '.4f')} m/s. "
-        f"(Read as a rounded instantaneous rate it would be closer: our 2 mm velocity in the "
-        f"body of phase 2 ranges over "
-        + (f"{v2b[0]:.4f}-{v2b[1]:.4f} m/s" if v2b else "-") + ".)",
-        "**Table 3's right-hand column is withheld by design** (an independent check of the "
-        "calibrated model): it is neither used for the calibration nor reproduced here.",
+        f"**Table 2's phase-2 rates are not mean rates.** As a mean over the {stroke2:g} mm "
+        f"of phase 2, 0.02 m/s would take {stroke2 * 1e-3 / 0.02:.2f} s, longer than the "
+        f"whole published 2 mm opening; the ratio 0.08 / 0.02 = 4 is sqrt(16), the ratio of "
+        f"quasi-steady rates under the same force. The calibration compares the velocity "
+        f"5 ms after the switch (`valve_tools.objective`); this report's table gives the "
+        f"mean rate of `metrics` (ours: 2 mm {_num(figures.get('rate_phase2_2mm'), '.4f')} "
+        f"m/s). Our 2 mm velocity in the body of phase 2 ranges over "
+        + (f"{v2b[0]:.4f}-{v2b[1]:.4f} m/s" if v2b else "-") + ".",
+        "**Part of Table 3 is withheld by design** (the spring row and the 30 % rows: an "
+        "independent check of the calibrated model): it is not used by the calibration; the "
+        "Table 3 section gives our predictions for it.",
         "**Fig. 6 is not published.** The command pressure is a reconstruction (first-order "
         "rise, identified): the shapes of Figs. 6, 8 and 9 between the events and the time "
         "origin follow from that assumption, not from the paper.",
@@ -1089,14 +1211,12 @@ def _differences(doc, ctx, params4, params2):
         "recovery over the first 1.5 mm, the jerk and flow unsteadiness at the transition "
         "(steady Bernoulli flow in Eq. 2), and measurement uncertainty (LVDT sampled every "
         "5 ms, experimental rates from differentiated displacement).",
-        "**Phase-2 rate is a mean.** The paper says the rate remains constant in phase 2; "
-        "in this model the command pressure is still rising during phase 2 (needed for the "
-        "published 2.6 ratio of the 2 mm and 4 mm durations; quadratic damping alone would "
-        "give about 4), so the velocity drifts: 4 mm "
+        "**Phase-2 rate.** The paper says the rate remains \"fairly constant\" in phase 2; "
+        "the calibration turns that into a target (the arrival speed at the collar over the "
+        "rate 5 ms after the switch, 4 mm). The 4 mm velocity in the body of phase 2 here: "
         + (f"{v2[0]:.4f}-{v2[1]:.4f} m/s" if v2 else "-")
-        + " in the body of phase 2. Table 2's phase-2 figure is therefore taken as the mean "
-        "slope (x_stroke - x_air) / (t_full - t_switch), the quantity the paper compares "
-        "between simulation and experiment.",
+        + ". The table's phase-2 figure is the mean slope (x_stroke - x_air) / (t_full - "
+        "t_switch) of `metrics`.",
         "**The transition.** The velocity is reset to 0 at x_air, as the paper assumes; the "
         "experiment shows a short dip instead (Fig. 9). The rate at the end of phase 1 is the "
         "arrival speed just before the reset.",
