@@ -29,8 +29,8 @@ import numpy as np
 import pytest
 
 from valve_model import (AIR_PHASE, FULL_STROKE, FULLY_OPEN, INPUT_SPECS, LEFT_SEAT, OIL_PHASE,
-                         OIL_REACHED, SEATED, SPECS, FirstOrderRise, ValveParameters,
-                         load_calibration)
+                         OIL_REACHED, SEATED, SPECS, ValveParameters, load_calibration)
+from valve_model.command import reference_history
 from valve_tools import fmu_run, plain
 from valve_tools.fmu_run import FmuInstance, FmuRunError
 
@@ -39,9 +39,7 @@ HIGH_COMMAND = 30e5  # Pa absolute, held: well above the crack pressure
 
 
 def reference_rise():
-    curve = dict(load_calibration()["command_pressure"])
-    assert curve.pop("model") == "first_order_rise"
-    return FirstOrderRise(**curve)
+    return reference_history(load_calibration())
 
 
 @functools.lru_cache(maxsize=None)

@@ -15,6 +15,7 @@ from valve_model import (AIR_PHASE, CRACK_PRESSURE_GAUGE, FULLY_OPEN, OIL_PHASE,
                          FirstOrderRise, ValveModel, ValveParameters, find_root,
                          load_calibration, oil_damping_coefficient,
                          spring_precompression_for_crack, rk4_step)
+from valve_model.command import reference_history
 
 P_AMB = 1.0e5        # Pa absolute
 P_UP = 5.0e5         # Pa absolute, the paper's standard upstream pressure
@@ -26,10 +27,7 @@ def reference():
 
 
 def reference_rise():
-    cal = load_calibration()["command_pressure"]
-    assert cal["model"] == "first_order_rise"
-    return FirstOrderRise(p_supply=cal["p_supply"], tau=cal["tau"],
-                          p_initial=cal["p_initial"], t_start=cal["t_start"])
+    return reference_history(load_calibration())
 
 
 def moving_time():

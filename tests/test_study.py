@@ -27,13 +27,20 @@ CRACK_STEP = 0.03e5     # Pa: more than the command pressure's rise over one ste
 
 @pytest.fixture(scope="module")
 def command_csv(tmp_path_factory):
-    """The reference command-pressure CSV, or the same curve sampled here if it is absent."""
+    """The reference command-pressure history as time,p_command (the example CSV's two
+    first columns, or the curve sampled here if it is absent): the direct runs below pass
+    each case's upstream pressure, which ``fmu_run.simulate`` takes only from a CSV
+    without a p_upstream column."""
     if study.DEFAULT_CSV.is_file():
-        return study.DEFAULT_CSV
-    from valve_model import FirstOrderRise, load_calibration
-    curve = dict(load_calibration()["command_pressure"])
-    assert curve.pop("model") == "first_order_rise"
-    rise = FirstOrderRise(**curve)
+        path = tmp_path_factory.mktemp("command") / "reference_command_pressure.csv"
+        with open(study.DEFAULT_CSV, encoding="utf-8") as src, open(path, "w",
+                                                                   encoding="utf-8") as dst:
+            for line in src:
+                dst.write(",".join(line.rstrip("\n").split(",")[:2]) + "\n")
+        return path
+    from valve_model import load_calibration
+    from valve_model.command import reference_history
+    rise = reference_history(load_calibration())
     path = tmp_path_factory.mktemp("command") / "reference_command_pressure.csv"
     with open(path, "w", encoding="utf-8") as stream:
         stream.write("time,p_command\n")

@@ -620,12 +620,12 @@ def run_study(fmu_path, cases, *, command_csv=DEFAULT_CSV, output_interval=STUDY
 
     ``cases``: Case objects (``one_at_a_time``, ``grid``, ``make_case``) or dicts
     {name: value}; the baseline is run first (added if missing). ``command_csv``: the
-    command-pressure history (columns time,p_command, Pa absolute; without p_upstream when
-    a case varies it). ``output_interval``: the communication step (default 1e-4 s, see
-    the module docstring). ``scheduler``: None (a LocalCluster of ``n_workers`` processes,
-    one thread each, closed afterwards), an address, a ``distributed.Client``, or
-    "serial" (this process). ``max_in_flight``: tasks on the cluster at a time (default
-    4 per worker thread, at least 8).
+    command-pressure history (columns time,p_command[,p_upstream], Pa absolute; a constant
+    p_upstream column is replaced in cases that vary it). ``output_interval``: the
+    communication step (default 1e-4 s, see the module docstring). ``scheduler``: None (a
+    LocalCluster of ``n_workers`` processes, one thread each, closed afterwards), an
+    address, a ``distributed.Client``, or "serial" (this process). ``max_in_flight``: tasks
+    on the cluster at a time (default 4 per worker thread, at least 8).
 
     Raises ProvenanceError if a worker would not run the FMU's bundled model, and
     ValueError for an unusable command CSV. Failing cases do not raise: see ``failures``.
@@ -642,8 +642,11 @@ def run_study(fmu_path, cases, *, command_csv=DEFAULT_CSV, output_interval=STUDY
     table = input_table(str(command_csv), reference.p_upstream, stop_time, output_interval)
     with open(command_csv, encoding="utf-8") as stream:
         columns = [c.strip() for c in stream.readline().split(",")]
-    if "p_upstream" in columns and any(c.p_upstream is not None for c in cases):
-        raise ValueError(f"{command_csv} has a p_upstream column, and cases vary p_upstream")
+    if ("p_upstream" in columns and any(c.p_upstream is not None for c in cases)
+            and np.ptp(table["p_upstream"]) > 0.0):
+        # a constant column (the reference CSV's 5 bar) is simply replaced by the case's value
+        raise ValueError(f"{command_csv} has a time-varying p_upstream column, and cases "
+                         f"vary p_upstream")
     data = fmu_path.read_bytes()
     digest = hashlib.sha256(data).hexdigest()
     serial = isinstance(scheduler, str) and scheduler == "serial"
