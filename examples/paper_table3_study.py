@@ -15,8 +15,9 @@ an absolute pressure (5 -> 4.5, 3.5, 2.5 bar abs; ``--upstream-basis gauge`` red
 
     python examples/paper_table3_study.py --fmu valve.fmu [--out study-out] [--alternatives]
 
-writes ``paper-table3.csv``, ``paper-table3.md`` and ``paper-table3-tornado.png`` into the
-output folder (default ./study-out/, not committed). The same study from the command
+writes ``paper-table3.csv``, ``paper-table3.md`` (with the rows against the paper's published
+values and, for the withheld entries, the calibration's predictions) and
+``paper-table3-tornado.png`` into the output folder (default ./study-out/, not committed). The same study from the command
 line: ``valve-study --vary x_air=-10%,-30%,-50% --vary rho_oil=-10%,-30%,-50% --vary
 k=-10%,-30%,-50% --vary p_upstream=-10%,-30%,-50%``.
 
@@ -25,11 +26,16 @@ must not import ``valve_model`` at its top level (see ``valve_tools.study``).
 """
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
+from valve_tools.reference import TABLE_3
 from valve_tools.study import (DEFAULT_CSV, STUDY_INTERVAL, Reference, Variation, format_markdown,
                                one_at_a_time, run_study, write_outputs)
+
+CALIBRATION = (Path(__file__).resolve().parents[1] / "fmu_src" / "valve_model"
+               / "reference_calibration.json")  # read as JSON: no valve_model import here
 
 REDUCTIONS = (-0.10, -0.30, -0.50)
 QUANTITIES = ("x_air", "rho_oil", "k", "p_upstream")  # Table 3's order
@@ -47,6 +53,38 @@ def table3_variations(spring_hold="x_c", upstream_basis="absolute", alternatives
                 if other != chosen[name]:
                     variations.append(Variation(name, fractions=REDUCTIONS, convention=other))
     return variations
+
+
+def against_the_paper(result, spring_hold="x_c", upstream_basis="absolute"):
+    """Markdown: each Table 3 row, this study's effect, the paper's published value or, for a
+    withheld entry, the calibration's prediction with its range."""
+    predictions = json.loads(CALIBRATION.read_text(encoding="utf-8")).get("predictions", {})
+    reading = {"k": spring_hold, "p_upstream": upstream_basis}
+    ours = {}
+    for r in result.results:
+        if len(r.case.levels) == 1:
+            level = r.case.levels[0]
+            convention = {"hold_x_c": "x_c", "hold_preload": "preload"}.get(
+                level.convention, level.convention)
+            ours[(level.name, round(level.fraction or 0.0, 6), convention)] = (
+                r.relative.get("duration"))
+    lines = ["", "## Against the paper", "",
+             "| row | this study | paper | calibration's prediction (range) |",
+             "|---|---|---|---|"]
+    for row in TABLE_3:
+        key = (row.quantity, round(row.fraction, 6), reading.get(row.quantity))
+        effect = ours.get(key)
+        text = "-" if effect is None else f"{100 * effect:+.2f} %"
+        if row.withheld:
+            suffix = f":{reading[row.quantity]}" if row.quantity in reading else ""
+            pred = predictions.get(row.key + suffix)
+            predicted = "-" if pred is None else (
+                f"{100 * pred['value']:+.2f} % ({100 * pred['range'][0]:+.2f} to "
+                f"{100 * pred['range'][1]:+.2f} %)")
+            lines.append(f"| {row.label} | {text} | withheld | {predicted} |")
+        else:
+            lines.append(f"| {row.label} | {text} | {100 * row.effect:+.2f} % | fitted |")
+    return "\n".join(lines) + "\n"
 
 
 def main(argv=None):
@@ -77,6 +115,10 @@ def main(argv=None):
     title = "Paper Table 3: effect of parameters on the opening duration (our prediction)"
     paths = write_outputs(result, args.out, name="paper-table3", title=title)
     sys.stdout.write(format_markdown(result, title))
+    comparison = against_the_paper(result, args.spring_hold, args.upstream_basis)
+    sys.stdout.write(comparison)
+    with open(paths["markdown"], "a", encoding="utf-8") as stream:
+        stream.write(comparison)
     print("\nwritten: " + ", ".join(str(p) for p in paths.values()))
     return 1 if result.failures else 0
 
