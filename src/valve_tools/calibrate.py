@@ -50,10 +50,10 @@ INTERNAL_STEP = 1e-5  # s, the RK4 step of the calibration's runs (as the model'
 #: (``valve-calibrate --generic-starts`` fits from the generic ones, about an hour), so
 #: that the default run polishes from there within its time budget.
 STARTS = {
-    "first_order_rise": ([6.81559, 0.0854414, 0.0462976, 39.8198e5, 0.215757],),
-    "two_stage_rise": ([8.3224, 0.0893992, 0.0393298, 16.7651e5, 0.0284005, 71.9442e5,
-                        0.550981],),
-    "chamber_filling": ([3.36398, 0.0929948, 0.0480424, 44.6608e5, 5.11477e-4, 7.94288e-6],),
+    "first_order_rise": ([6.80672, 0.0853958, 0.0462132, 3.9842e+06, 0.215765],),
+    "two_stage_rise": ([10.5503, 0.0919881, 0.037667, 1.66721e+06,
+                        0.00711422, 7.33183e+06, 0.399389],),
+    "chamber_filling": ([3.61866, 0.0926642, 0.0485946, 4.35652e+06, 0.000461856, 7.57907e-06],),
 }
 GENERIC_STARTS = {
     "first_order_rise": ([4.17, 0.0900, 0.0464, 49.4e5, 0.285],),

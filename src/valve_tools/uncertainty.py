@@ -152,7 +152,7 @@ def propagate(gradient, replicates, scale=1.0, level=0.95):
 
 def profile_points(fit, j, steps=PROFILE_POINTS):
     """Scaled-unknown points of the profile of unknown ``j``: ln theta_j moved by steps x std,
-    the others at the linearised conditional optimum (Gauss-Newton with theta_j fixed)."""
+    the others moved to cancel that move's change of the residuals (linearised)."""
     J, _, _ = sensitivity(fit)
     std = linear_std(fit)
     dz_dlog = 1.0 / dlog_dz(fit.family, fit.theta)
@@ -162,9 +162,8 @@ def profile_points(fit, j, steps=PROFILE_POINTS):
     for step in steps:
         d = np.zeros(J.shape[1])
         d[j] = step * max(std[j], 0.01)
-        # minimise |r + J d|^2 over the other components (free combinations left out)
-        rhs = -(fit.residuals + J[:, j] * d[j])
-        d[others] = _pseudo_inverse(J[:, others]) @ rhs
+        # the others follow to cancel the change J_j d_j (free combinations left out)
+        d[others] = _pseudo_inverse(J[:, others]) @ -(J[:, j] * d[j])
         z = np.clip(z0 + d * dz_dlog, 0.0, 1.0)
         points.append(z)
         moves.append(d[j])
