@@ -15,6 +15,7 @@ from valve_model import (AIR_PHASE, CRACK_PRESSURE_GAUGE, FULLY_OPEN, OIL_PHASE,
                          FirstOrderRise, ValveModel, ValveParameters, find_root,
                          load_calibration, oil_damping_coefficient,
                          spring_precompression_for_crack, rk4_step)
+from valve_model.command import reference_history
 
 P_AMB = 1.0e5        # Pa absolute
 P_UP = 5.0e5         # Pa absolute, the paper's standard upstream pressure
@@ -26,10 +27,7 @@ def reference():
 
 
 def reference_rise():
-    cal = load_calibration()["command_pressure"]
-    assert cal["model"] == "first_order_rise"
-    return FirstOrderRise(p_supply=cal["p_supply"], tau=cal["tau"],
-                          p_initial=cal["p_initial"], t_start=cal["t_start"])
+    return reference_history(load_calibration())
 
 
 def moving_time():
@@ -359,15 +357,23 @@ def test_many_odd_advance_calls_equal_one_call(t_end):
         many.advance(t, rise, P_UP)
         assert many.t == t                      # the end time is the requested one exactly
     assert names(many) == names(one)
-    for a, b in zip(times(many), times(one)):
-        assert abs(a - b) < 1e-9
+    # Another schedule moves RK4's grid (and, in the oil phase, the grid the stiffness cap
+    # sets from the state): times and states move by the integrator's error. Allowed: a
+    # tenth of the accuracy the default step is chosen for (valve-step-study's 5e-4; event
+    # times relative to the time since the valve left its seat). Measured: 1.1e-6 when the
+    # oil reaches the orifice, 1.6e-5 at full stroke, x 1.3e-5 and v 1.1e-6 mid oil phase.
+    allowed = 0.1 * 5e-4
+    opened = one.event_time("left_seat")
+    assert times(many)[0] == pytest.approx(opened, abs=1e-15)
+    for a, b in zip(times(many)[1:], times(one)[1:]):
+        assert abs(a - b) <= allowed * (b - opened)
     if t_end == 0.5:
         assert (many.x, many.v, many.direction) == (one.x, one.v, one.direction)
         assert many.x == one.params.x_stroke
     else:
         assert many.phase == one.phase == OIL_PHASE
-        assert many.x == pytest.approx(one.x, rel=1e-9)
-        assert many.v == pytest.approx(one.v, rel=1e-6)
+        assert many.x == pytest.approx(one.x, rel=allowed)
+        assert many.v == pytest.approx(one.v, rel=allowed)
 
 
 def test_split_advance_is_round_off_exact_where_rk4_is_exact():
@@ -621,3 +627,4 @@ def test_crack_pressure_of_the_reference_is_the_papers_18_32_bar():
     assert net_force(p, P_AMB + 18.32e5) == pytest.approx(0.0, abs=1e-6)
     x_c = spring_precompression_for_crack(p.m, p.k, p.f, p.A_piston, p.A_poppet, p.g)
     assert x_c == pytest.approx(p.x_c, rel=1e-12)
+

@@ -28,9 +28,9 @@ STANDARD_UPSTREAM_PRESSURE = 5.0e5  # Pa absolute, paper's standard reference
 STANDARD_AMBIENT_PRESSURE = 1.0e5  # Pa absolute (downstream and chamber 3), paper
 CRACK_PRESSURE_GAUGE = 18.32e5  # Pa gauge, paper Table 1 (simulation)
 #: s, the default internal RK4 step: the largest of the accuracy study's steps that keeps
-#: every figure of Tables 1, 2 and 4 within 1e-4 (relative) of the paper's h = 5e-6 s with
-#: one step of headroom (``valve-step-study``, docs/internal-step.md; the criterion is 5e-4).
-DEFAULT_INTERNAL_STEP = 1e-3
+#: every figure of Tables 1, 2 and 4 within 1e-4 (relative; 6e-5 measured) of the paper's
+#: h = 5e-6 s, with one step of headroom (``valve-step-study``, docs/internal-step.md; the criterion is 5e-4).
+DEFAULT_INTERNAL_STEP = 2e-3
 #: Kv (m3/h) of an opening of area A and discharge coefficient C_d: the flow of water
 #: (1000 kg/m3) at a pressure drop of 1 bar (IEC 60534-1), Q = C_d A sqrt(2 dp / rho).
 KV_PER_AREA = 3600.0 * math.sqrt(2.0 * 1e5 / 1000.0)

@@ -90,6 +90,12 @@ def chosen_step(result):
     return best
 
 
+def first_failing(result):
+    """The smallest step of the grid that misses the criterion, or "none" (text)."""
+    failing = [r["h"] for r in result["rows"] if r["worst"] > CRITERION]
+    return f"{min(failing):g} s" if failing else "none of the grid's steps"
+
+
 def markdown(result):
     from valve_model import DEFAULT_INTERNAL_STEP
     from valve_model.motion import STIFFNESS_LIMIT
@@ -116,7 +122,8 @@ def markdown(result):
               f"`DEFAULT_INTERNAL_STEP` = {DEFAULT_INTERNAL_STEP:g} s. Above about 2e-4 s the "
               f"difference no longer depends on h: the oil phase steps at the cap, and the "
               f"cap's own error ({STIFFNESS_LIMIT:g} against the paper's tiny steps) is what "
-              f"is left; above 2e-3 s the air phase is no longer resolved.", "",
+              f"is left; the first step that misses the criterion, h = "
+              f"{first_failing(result)}, no longer resolves the air phase.", "",
               "The run time stops falling long before the accuracy does: below the cap the "
               "oil phase is stiff (its relaxation time m / (2 c v) is about 1e-5 s with the "
               "2 mm orifice), and explicit RK4 cannot step much beyond it. See "
