@@ -83,20 +83,22 @@ def test_a_resting_fmu_does_not_even_call_the_slave(valve_fmu, monkeypatch):
         for _ in range(1000):  # opens within 0.3 s, then rests at the collar
             assert fmu.set(p_command=30e5) == "OK"  # the value it has: not even forwarded
             assert fmu.do_step(t, 0.01) == "OK"
-            t += 0.01
+            last_point, t = t, t + 0.01
         moving = len(calls)
         assert moving < 60 and fmu.get("phase") == 3
         # the slave's own time catches up when the state is read ...
         from valve_tools import bundle
         state = fmu.get_state()
-        assert bundle.split_state(fmu.serialize(state))[2]["model"]["t"] == pytest.approx(t)
-        assert len(calls) == moving + 1  # one step hands the rested time over
+        assert bundle.split_state(fmu.serialize(state))[2]["model"]["t"] == t  # exactly
+        # two steps hand the rested time over: up to the last step, then that step, so
+        # that the slave's clock is the host's point + step as if it had taken every step
+        assert len(calls) == moving + 2 and calls[-1] == (last_point, 0.01)
         # ... and a new value wakes it: the valve closes
         assert fmu.set(p_command=1e5) == "OK"
         for _ in range(100):
             assert fmu.do_step(t, 0.01) == "OK"
             t += 0.01
-        assert fmu.get("x") < 0.03 and len(calls) > moving + 1
+        assert fmu.get("x") < 0.03 and len(calls) > moving + 2
         # going back to the state taken at rest continues as the first time did
         assert fmu.set_state(state) == "OK"
         fmu.free_state(state)

@@ -121,6 +121,11 @@ def fmu(valve_fmu):
 @settings(max_examples=10, **SETTINGS)
 @given(design=designs, history=histories, step=steps)
 @example(design=PAPER, history=CYCLE, step=1e-3)
+# a rest at full stroke that the front completes alone, whose catch-up step ends an ulp
+# before the host's next communication point (found by hypothesis)
+@example(design={"m": 2.0, "k": 4e4, "d_orifice": 0.00390625, "x_air": 0.03125,
+                 "rho_oil": 400.0, "p_vapour": 0.0},
+         history=[(0.0234375, 2714217.0), (0.0625, 1e5)], step=3.3e-4)
 def test_the_fmu_is_the_plain_model(fmu, design, history, step):
     params = REFERENCE.with_changes(**design)
     command, stop = command_of(history)
@@ -142,7 +147,7 @@ def test_splitting_a_step_in_two_changes_nothing(design, history, split):
     where one RK4 step is shortened. In the air phase that changes nothing but round-off;
     in the stiff oil phase the cap sets each step from the state, so the split moves the
     grid, and the results differ by the integrator's error there: about 1e-9 relative,
-    held here to 1e-7. (At the default h = 1e-3 s, longer than the halves of a 1e-3 s
+    held here to 1e-7. (At the default h = 2e-3 s, longer than the halves of a 2e-3 s
     step, they agree to the integrator's error instead: tests/test_fmu.py.)"""
     step = 2e-3
     params = REFERENCE.with_changes(h=2e-5, **design)

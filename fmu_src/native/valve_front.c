@@ -459,6 +459,7 @@ typedef struct Front {
     int rest_announced;             /* the slave logged PV_REST_CATEGORY in this call */
     int resting;                    /* the front completes steps itself ... */
     double rest_from;               /* ... and the slave's own time is still this */
+    double rest_last_point, rest_last_step; /* the last step it completed */
     double *known;                  /* last Real value accepted per value reference */
     unsigned char *is_known;
     size_t n_known;
@@ -510,13 +511,21 @@ static Front *checked(fmi2Component c) {
 
 /* --- rest: steps the front completes itself ------------------------------------------- */
 
-/* Hand the time the front stepped alone to the slave (one step: it only moves its time). */
+/* Hand the time the front stepped alone to the slave. Its state does not move, only its
+ * time, so two steps do: up to the last step the front completed, then that step itself,
+ * whose end the slave computes as the front did (the host's point + step): its clock lands
+ * on the host's time exactly, as if every step had reached it. */
 static fmi2Status catch_up(Front *f) {
     if (!f->resting) return fmi2OK;
     f->resting = 0;
     if (!(f->last_successful_time > f->rest_from)) return fmi2OK;
-    return inner.doStep(f->inner, f->rest_from, f->last_successful_time - f->rest_from,
-                        fmi2False);
+    fmi2Status status = fmi2OK;
+    if (f->rest_last_point > f->rest_from)
+        status = inner.doStep(f->inner, f->rest_from, f->rest_last_point - f->rest_from,
+                              fmi2False);
+    if (status > fmi2Warning) return status;
+    fmi2Status last = inner.doStep(f->inner, f->rest_last_point, f->rest_last_step, fmi2False);
+    return last > status ? last : status;
 }
 
 static void forget_values(Front *f) {
@@ -1076,6 +1085,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     double now = f->last_successful_time;
     if (f->resting && fabs(currentCommunicationPoint - now) <=
                           PV_TIME_TOLERANCE * (fabs(now) > 1.0 ? fabs(now) : 1.0)) {
+        f->rest_last_point = currentCommunicationPoint;
+        f->rest_last_step = communicationStepSize;
         f->last_successful_time = currentCommunicationPoint + communicationStepSize;
         return fmi2OK; /* it rests: nothing to compute */
     }
