@@ -1,0 +1,112 @@
+"""A duty cycle through the valve FMU: open, hold, close, reopen with a smaller orifice,
+and once more with a longer oil column, the changes made while the valve is seated.
+
+    .venv/bin/python examples/duty_cycle.py --fmu valve.fmu [--output DIR]
+
+The master drives the command pressure (absolute): 50 bar to open, vented to 1 bar with a
+20 ms time constant to close. Between the cycles it sets the tunable parameters as an
+actuated orifice and an oil filling circuit would: ``d_orifice`` 4 mm -> 2 mm before the
+second opening, ``x_air`` 15 mm -> 8 mm (more oil) before the third. Plots displacement,
+velocity, phase and command pressure (``duty_cycle.png``) and prints each opening's
+duration and each seating's speed and energy, read from the FMU's outputs.
+"""
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from valve_tools.fmu_run import FmuInstance  # noqa: E402
+
+OPEN, SHUT, VENT = 50e5, 1e5, 0.02  # Pa abs, Pa abs, s
+#: (time the command opens, how long it is held open, changes made before it) per cycle
+CYCLES = ((0.1, 0.8, {}), (1.5, 1.3, {"d_orifice": 2e-3}), (3.4, 1.3, {"x_air": 8e-3}))
+STOP, STEP = 5.3, 1e-3
+
+
+def command(t):
+    """Open for the hold, then vented (the last cycle before t decides)."""
+    started = [(start, hold) for start, hold, _ in CYCLES if start <= t]
+    if not started:
+        return SHUT
+    start, hold = started[-1]
+    if t < start + hold:
+        return OPEN
+    return SHUT + (OPEN - SHUT) * math.exp(-(t - start - hold) / VENT)
+
+
+def run(fmu):
+    rows, notes = [], []
+    with FmuInstance(fmu) as valve:
+        if valve.initialize(p_command=SHUT) != "OK":
+            raise RuntimeError(f"the FMU refused to start: {valve.messages}")
+        changes = {round(start / STEP): change for start, _, change in CYCLES if change}
+        openings, previous_phase = 0, 0
+        for k in range(int(round(STOP / STEP))):
+            t = k * STEP
+            if k in changes:  # seated: the new orifice or oil column takes effect at once
+                assert valve.get("phase") == 0, "the changes are made while seated"
+                if valve.set(**changes[k]) != "OK":
+                    raise RuntimeError(f"refused: {valve.messages}")
+                notes.append(f"t = {t:.2f} s: set {changes[k]}")
+            valve.set(p_command=command(t))
+            if valve.do_step(t, STEP) != "OK":
+                raise RuntimeError(f"the FMU refused a step at t = {t} s: {valve.messages}")
+            x, v, phase = valve.get("x", "v", "phase")
+            rows.append((t + STEP, x, v, phase, command(t)))
+            if valve.get("openings") > openings and valve.get("duration_opening") > 0.0 and \
+                    valve.get("t_full") > valve.get("t_crack"):
+                openings += 1
+                notes.append(f"opening {openings}: {valve.get('duration_opening'):.4f} s from "
+                             f"the crack at {valve.get('t_crack'):.4f} s to full stroke")
+            if phase == 0 and previous_phase != 0:
+                notes.append(f"seated at {valve.get('t_seat'):.4f} s at "
+                             f"{valve.get('v_seat'):.2f} m/s ({valve.get('E_seat'):.0f} J)")
+            previous_phase = phase
+    return np.array(rows), notes
+
+
+def plot(rows, path):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(9.0, 8.0))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(4, 1, sharex=True)
+    for ax, (column, scale, label) in zip(axes, ((1, 1e3, "displacement (mm)"),
+                                                 (2, 1.0, "velocity (m/s)"), (3, 1.0, "phase"),
+                                                 (4, 1e-5, "command (bar abs)"))):
+        ax.plot(rows[:, 0], rows[:, column] * scale, lw=1.2)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[2].set_yticks([0, 1, 2, 3], ["seated", "air", "oil", "open"])
+    for start, _, change in CYCLES:
+        if change:
+            axes[0].annotate(", ".join(f"{k} = {v * 1e3:g} mm" for k, v in change.items()),
+                             (start, 2.0), fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle("Three cycles: 4 mm orifice; 2 mm orifice; 2 mm with x_air = 8 mm")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"))
+    parser.add_argument("--output", type=Path, default=Path("duty-cycle-out"))
+    args = parser.parse_args(argv)
+    rows, notes = run(args.fmu)
+    args.output.mkdir(parents=True, exist_ok=True)
+    np.savetxt(args.output / "duty_cycle.csv", rows, delimiter=",", comments="",
+               header="time,x,v,phase,p_command")
+    plot(rows, args.output / "duty_cycle.png")
+    print("\n".join(notes))
+    print(f"wrote {args.output / 'duty_cycle.csv'} and {args.output / 'duty_cycle.png'}")
+
+
+if __name__ == "__main__":
+    main()
