@@ -71,7 +71,7 @@ FMPY_CALLS = r'''
 import json, sys, time
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
-path, identifier, kind, vr_command = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
+path, identifier, kind, command = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4]
 md = read_model_description(path, validate=False)
 names = {v.name: v.valueReference for v in md.modelVariables}
 slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=identifier,
@@ -85,8 +85,9 @@ def start():
         slave.setReal([names["x_air"], names["h"]], [0.5, 1e-3])
     slave.enterInitializationMode()
     slave.exitInitializationMode()
-    if kind == "moving":
-        slave.setReal([vr_command], [30e5])
+    # a held command: 30 bar opens it; 1 bar keeps it seated (unset, the valve would apply
+    # its reference history, a function of time, and never rest)
+    slave.setReal([names[command]], [30e5 if kind == "moving" else 1e5])
 
 
 n, h = (3000, 1e-6) if kind == "moving" else (20000, 0.01)  # 3 ms: it moves all along
@@ -193,9 +194,9 @@ def openings(host, fmu, repeat):
 
 
 # --- 2. resting, 4. moving overhead ----------------------------------------------------------
-def fmpy_per_call(fmu, identifier, kind, vr_command):
+def fmpy_per_call(fmu, identifier, kind, command="p_command"):
     proc = subprocess.run([sys.executable, "-I", "-c", FMPY_CALLS, str(fmu), identifier, kind,
-                           str(vr_command)], capture_output=True, text=True, check=True)
+                           command], capture_output=True, text=True, check=True)
     return json.loads(proc.stdout.splitlines()[-1])
 
 
@@ -223,7 +224,8 @@ def rk4_step_cost():
 
 
 def resting_in_c_host(host, n=100000):
-    lines = host.start() + ["advance 0.01"] * n + ["step_time"]
+    lines = (host.start() + [f"set_real {host.vrs['p_command']} 1e5"] + ["advance 0.01"] * n
+             + ["step_time"])
     return host.step_time(host.run(lines)) / n
 
 
@@ -310,11 +312,10 @@ def main(argv=None):
         say("  (target: ratio <= 0.05 with every figure within 5e-4)")
         say()
 
-        vr_command = host.vrs["p_command"]
         empty = empty_slave_fmu(tmp)
-        rest = median([fmpy_per_call(args.fmu, "PoppetValve", "resting", vr_command)
+        rest = median([fmpy_per_call(args.fmu, "PoppetValve", "resting")
                        for _ in range(args.repeat)])
-        rest_empty = median([fmpy_per_call(empty, "EmptySlave", "resting", 0)
+        rest_empty = median([fmpy_per_call(empty, "EmptySlave", "resting", "u")
                              for _ in range(args.repeat)])
         say(f"{'resting doStep through fmpy':<34} {rest * 1e6:8.2f}us {rest_empty * 1e6:8.2f}us "
             f"{rest / rest_empty:7.2f}  (empty pythonfmu slave; target <= 1.5)")
@@ -329,7 +330,7 @@ def main(argv=None):
         builds = [("this build", args.fmu)] + ([("compared build", args.compare)]
                                                if args.compare else [])
         for label, fmu in builds:
-            moving = median([fmpy_per_call(fmu, "PoppetValve", "moving", vr_command)
+            moving = median([fmpy_per_call(fmu, "PoppetValve", "moving")
                              for _ in range(args.repeat)])
             say(f"{'moving doStep, 1 RK4 step: ' + label:<34} {moving * 1e6:8.2f}us; RK4 step "
                 f"{rk4 * 1e6:.2f}us, pythonfmu+fmpy call {rest_empty * 1e6:.2f}us, the FMU's "
