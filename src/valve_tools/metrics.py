@@ -16,9 +16,12 @@ uniform communication grid. The definitions:
 - **opening duration**: t_full - t_open.
 - **rate at the end of phase 1**: the velocity on arrival at x_air (just before the
   velocity reset), extrapolated from the last two air-phase samples.
-- **rate during phase 2**: the mean opening rate of phase 2,
-  (x_stroke - x_air) / (t_full - t_switch): the slope of the displacement curve, which is
-  what the paper compares between experiment and simulation.
+- **rate during phase 2** (Table 2's, as the calibration reads it): the velocity
+  ``RATE_DELAY`` = 5 ms after the switch, interpolated between samples
+  (``rate_phase2_after_switch``; docs/calibration.md: the 2 mm figure cannot be a mean,
+  15 mm at 0.02 m/s takes longer than the whole opening).
+- **mean rate during phase 2** ``rate_phase2``: (x_stroke - x_air) / (t_full - t_switch),
+  the slope of the displacement curve over the oil phase.
 """
 
 from dataclasses import dataclass, field
@@ -27,6 +30,8 @@ from typing import Optional
 import numpy as np
 
 from valve_model import AIR_PHASE, FULLY_OPEN, OIL_PHASE, SEATED
+
+RATE_DELAY = 5e-3  # s after the switch at which Table 2's phase-2 rate is read
 
 
 @dataclass
@@ -58,6 +63,7 @@ class OpeningFigures:
     duration: Optional[float]
     rate_end_phase1: Optional[float]
     rate_phase2: Optional[float]
+    rate_phase2_after_switch: Optional[float] = None
 
     def as_dict(self):
         return dict(self.__dict__)
@@ -97,11 +103,14 @@ def measure_opening(traj: Trajectory) -> OpeningFigures:
             t_switch, rate1 = _arrival(traj, oil, traj.x_air)
     elif traj.x_air >= traj.x_stroke and full is not None:
         rate1 = _arrival(traj, full, traj.x_stroke)[1]
+    rate2_after = None
     if t_switch is not None and t_full is not None:
         rate2 = (traj.x_stroke - traj.x_air) / (t_full - t_switch)
+        if t_switch + RATE_DELAY < t_full:
+            rate2_after = float(np.interp(t_switch + RATE_DELAY, traj.time, traj.v))
     duration = t_full - t_open if t_full is not None else None
-    return OpeningFigures(t_open, crack, t_switch, t_full, duration, rate1, rate2)
+    return OpeningFigures(t_open, crack, t_switch, t_full, duration, rate1, rate2, rate2_after)
 
 
-__all__ = ["AIR_PHASE", "FULLY_OPEN", "OIL_PHASE", "OpeningFigures", "SEATED", "Trajectory",
-           "measure_opening"]
+__all__ = ["AIR_PHASE", "FULLY_OPEN", "OIL_PHASE", "OpeningFigures", "RATE_DELAY", "SEATED",
+           "Trajectory", "measure_opening"]

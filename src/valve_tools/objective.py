@@ -37,9 +37,9 @@ from typing import Optional
 
 from valve_model import FULL_STROKE, LEFT_SEAT, OIL_REACHED, STANDARD_UPSTREAM_PRESSURE, ValveModel
 
+from .metrics import RATE_DELAY  # s after the switch at which the phase-2 rate is read
 from .reference import ALL_FIGURES, CASES, TABLE_3, TABLE_3_PUBLISHED
 
-RATE_DELAY = 5e-3  # s after the switch at which the phase-2 rate is read
 MAX_OPENING_TIME = 1.5  # s (absolute): a case not fully open by then fails (paper: <= 0.58 s)
 CHUNK = 0.01  # s, the model is advanced in chunks of this length
 #: 0.085 / 0.075 - 1: the largest spread of a rate that rounds to 0.08 m/s throughout

@@ -907,7 +907,8 @@ def _tables(doc, ctx):
               "duration of valve opening")
     doc.table(TABLE_HEADER, table_rows(figures, TABLE_2_KEYS),
               "Table 2: opening rate at the end of the 1st phase and during the 2nd phase "
-              "(mean rate from x_air to x_stroke)")
+              "(the velocity 5 ms after the switch, as the calibration reads it; the mean "
+              "rate of phase 2 is in the table of event instants)")
     doc.table(TABLE_HEADER, table_rows(figures, TABLE_4_KEYS),
               "Table 4: minimum and maximum opening duration with the 4 mm orifice")
     for case in ("no_oil", "full_oil"):
@@ -1197,16 +1198,18 @@ def _differences(doc, ctx, params4, params2):
         f"of phase 2, 0.02 m/s would take {stroke2 * 1e-3 / 0.02:.2f} s, longer than the "
         f"whole published 2 mm opening; the ratio 0.08 / 0.02 = 4 is sqrt(16), the ratio of "
         f"quasi-steady rates under the same force. The calibration compares the velocity "
-        f"5 ms after the switch (`valve_tools.objective`); this report's table gives the "
-        f"mean rate of `metrics` (ours: 2 mm {_num(figures.get('rate_phase2_2mm'), '.4f')} "
-        f"m/s). Our 2 mm velocity in the body of phase 2 ranges over "
+        f"5 ms after the switch (`valve_tools.metrics.RATE_DELAY`), and so does Table 2 "
+        f"here (ours: 2 mm {_num(figures.get('rate_phase2_2mm'), '.4f')} m/s; its mean rate "
+        f"{_num(figures.get('rate_phase2_mean_2mm'), '.4f')} m/s). Our 2 mm velocity in the "
+        f"body of phase 2 ranges over "
         + (f"{v2b[0]:.4f}-{v2b[1]:.4f} m/s" if v2b else "-") + ".",
         "**Part of Table 3 is withheld by design** (the spring row and the 30 % rows: an "
         "independent check of the calibrated model): it is not used by the calibration; the "
         "Table 3 section gives our predictions for it.",
-        "**Fig. 6 is not published.** The command pressure is a reconstruction (first-order "
-        "rise, identified): the shapes of Figs. 6, 8 and 9 between the events and the time "
-        "origin follow from that assumption, not from the paper.",
+        "**Fig. 6 is not published.** The command pressure is a reconstruction (a family "
+        "chosen by BIC and identified, see *Assumptions*): the shapes of Figs. 6, 8 and 9 "
+        "between the events and the time origin follow from that assumption, not from the "
+        "paper.",
         f"**The crack pressure is held by construction** (x_c from Eq. 12 at 18.32 bar); the "
         f"measured value is the first held sample above the threshold, so it exceeds 18.32 bar "
         f"by up to one step of the held input, here "

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from .fmu_run import REFERENCE_CSV, simulate
-from .metrics import measure_opening
+from .metrics import RATE_DELAY, measure_opening
 from .reference import ALL_FIGURES
 
 REPO = Path(__file__).resolve().parents[2]
@@ -43,7 +43,8 @@ def run_reference_cases(fmu_path, command_csv=DEFAULT_CSV, output_interval=REFER
         figures[f"crack_pressure_{case}"] = fig.crack_pressure
         figures[f"duration_{case}"] = fig.duration
         figures[f"rate_end_phase1_{case}"] = fig.rate_end_phase1
-        figures[f"rate_phase2_{case}"] = fig.rate_phase2
+        figures[f"rate_phase2_{case}"] = fig.rate_phase2_after_switch  # Table 2's reading
+        figures[f"rate_phase2_mean_{case}"] = fig.rate_phase2
     return figures, runs
 
 
@@ -116,8 +117,13 @@ def main(argv=None):
     print(format_table("Table 1: crack pressure (gauge) and opening duration",
                        comparison_rows(figures, TABLE_1_KEYS)))
     print()
-    print(format_table("Table 2: opening rates (phase 2: mean rate x_air -> x_stroke)",
+    print(format_table(f"Table 2: opening rates (phase 2: the velocity {RATE_DELAY * 1e3:g} ms "
+                       f"after the switch, as the calibration reads it)",
                        comparison_rows(figures, TABLE_2_KEYS)))
+    means = ", ".join(f"{_fmt(figures[f'rate_phase2_mean_{c}'], 1.0, 4)} m/s ({c})"
+                      for c in ORIFICES)
+    print(f"mean phase-2 rates, x_air -> x_stroke: {means} (docs/calibration.md: why Table 2's "
+          f"are not means)")
     failures = acceptance_failures(figures)
     print()
     if failures:
