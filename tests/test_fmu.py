@@ -372,3 +372,13 @@ def test_repeated_loads_in_one_fresh_process(valve_fmu):
     assert proc.returncode == 0, proc.stderr[-2000:]
     ok, origin = proc.stdout.split()
     assert ok == "True" and Path(origin).parts[-4] == "resources"
+
+
+def test_an_upstream_pressure_given_overrides_the_csvs_column(tmp_path):
+    from valve_tools.fmu_run import REFERENCE_CSV, input_table
+    csv = str(REFERENCE_CSV)
+    assert set(input_table(csv, None, 1.0, 1e-3)["p_upstream"]) == {5e5}  # the CSV's column
+    assert set(input_table(csv, 3.5e5, 1.0, 1e-3)["p_upstream"]) == {3.5e5}
+    bare = tmp_path / "command.csv"
+    bare.write_text("time,p_command\n0,1e5\n1,30e5\n", encoding="utf-8")
+    assert set(input_table(str(bare), None, 1.0, 1e-3)["p_upstream"]) == {5e5}

@@ -33,6 +33,9 @@ SRC_DIR = Path(__file__).resolve().parents[1]
 #: The reference command-pressure history written by valve-calibrate (absolute Pa).
 REFERENCE_CSV = SRC_DIR.parent / "examples" / "reference_command_pressure.csv"
 OUTPUTS = ("x", "v", "phase", "opening", "x_max")
+#: Pa absolute: the paper's standard upstream pressure, valve_model's
+#: STANDARD_UPSTREAM_PRESSURE (not imported: this module must not load valve_model first).
+DEFAULT_UPSTREAM = 5.0e5
 PROVENANCE_MODULES = ("valve_model", "poppet_valve", "pythonfmu")  # logical names
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
@@ -84,16 +87,21 @@ def _evaluate(signal, times):
 
 
 def input_table(p_command, p_upstream, stop_time, output_interval):
-    """The structured array handed to fmpy (columns time, p_command, p_upstream)."""
+    """The structured array handed to fmpy (columns time, p_command, p_upstream).
+
+    ``p_upstream`` None: the CSV's p_upstream column where ``p_command`` is a CSV that has
+    one, else ``DEFAULT_UPSTREAM``; a value given overrides the CSV's column."""
     if _is_path(p_command):
         csv = _read_csv(p_command)
         times = np.asarray(csv["time"], dtype=float)
         pc = np.asarray(csv["p_command"], dtype=float)
-        if "p_upstream" in csv.dtype.names:
+        if p_upstream is None and "p_upstream" in csv.dtype.names:
             pu = np.asarray(csv["p_upstream"], dtype=float)
         else:
-            pu = _evaluate(p_upstream, times)
+            pu = _evaluate(DEFAULT_UPSTREAM if p_upstream is None else p_upstream, times)
     else:
+        if p_upstream is None:
+            p_upstream = DEFAULT_UPSTREAM
         times = communication_grid(stop_time, output_interval)
         pc, pu = _evaluate(p_command, times), _evaluate(p_upstream, times)
     if times.size == 1:
@@ -179,12 +187,13 @@ def _si(value, variable_unit, factors):
     return float(value)
 
 
-def simulate(fmu_path, p_command, p_upstream=5e5, *, stop_time, output_interval,
+def simulate(fmu_path, p_command, p_upstream=None, *, stop_time, output_interval,
              start_values=None, fresh_process=False):
     """Run the FMU through fmpy and return a ``metrics.Trajectory``.
 
     ``p_command``/``p_upstream``: number, callable of t, or (``p_command`` only) CSV path;
-    see the module docstring. ``start_values``: parameter name -> value (SI, or
+    see the module docstring. ``p_upstream`` None: the CSV's column if it has one, else
+    5 bar absolute; a value given overrides the CSV's column. ``start_values``: parameter name -> value (SI, or
     ``(value, unit)`` in a display unit). The communication step is ``output_interval``;
     pass it always (fmpy's default depends on the stop time). With ``fresh_process`` the
     FMU runs in a new process (see ``simulate_in_fresh_process``) and the module origins

@@ -630,9 +630,10 @@ def run_study(fmu_path, cases, *, command_csv=DEFAULT_CSV, output_interval=STUDY
     if not command_csv.is_file():
         raise ValueError(f"{command_csv} does not exist (the reference command-pressure CSV "
                          f"is written by valve-calibrate); pass command_csv / --input")
-    table = input_table(str(command_csv), reference.p_upstream, stop_time, output_interval)
     with open(command_csv, encoding="utf-8") as stream:
         columns = [c.strip() for c in stream.readline().split(",")]
+    table = input_table(str(command_csv), None if "p_upstream" in columns else
+                        reference.p_upstream, stop_time, output_interval)
     if ("p_upstream" in columns and any(c.p_upstream is not None for c in cases)
             and np.ptp(table["p_upstream"]) > 0.0):
         # a constant column (the reference CSV's 5 bar) is simply replaced by the case's value
