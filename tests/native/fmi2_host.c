@@ -178,8 +178,9 @@ int main(int argc, char **argv) {
             double t = now, h = 0.0;
             if (!strcmp(command, "step")) sscanf(rest, "%lf %lf", &t, &h);
             else sscanf(rest, "%lf", &h);
+            fmi2DoStepTYPE *do_step = F(fmi2DoStep); /* looked up outside the timing */
             double started = seconds();
-            fmi2Status s = F(fmi2DoStep)(c, t, h, fmi2False);
+            fmi2Status s = do_step(c, t, h, fmi2False);
             step_seconds += seconds() - started;
             if (s == fmi2OK) now = t + h;
             report(command, s);
