@@ -8,20 +8,22 @@ same package runs inside the FMU and in the Python tooling.
 """
 
 from .command import FirstOrderRise, reference_history
-from .integrator import find_root, rk4_step
+from .integrator import find_root, rk4_embedded_step, rk4_step
 from .motion import (AIR_PHASE, EVENT_DESCRIPTIONS, FULL_STROKE, FULLY_OPEN, LEFT_SEAT,
-                     OIL_PHASE, OIL_REACHED, PHASE_NAMES, SEATED, ValveModel)
-from .parameters import (CALCULATED, CRACK_PRESSURE_GAUGE, DEFAULT_INTERNAL_STEP, INPUT_SPECS,
+                     OIL_PHASE, OIL_REACHED, PHASE_NAMES, SEATED, StepSizeError, ValveModel)
+from .parameters import (CALCULATED, CRACK_PRESSURE_GAUGE, DEFAULT_INTERNAL_STEP,
+                         DEFAULT_TOLERANCE, INPUT_SPECS, TOLERANCE_RANGE,
                          INVENTORY, OUTPUT_SPECS, SPECS, STANDARD_AMBIENT_PRESSURE,
                          STANDARD_UPSTREAM_PRESSURE, ValveParameters, load_calibration,
                          oil_damping_coefficient, spring_precompression_for_crack)
 
 __all__ = [
     "AIR_PHASE", "CALCULATED", "CRACK_PRESSURE_GAUGE", "DEFAULT_INTERNAL_STEP",
+    "DEFAULT_TOLERANCE", "StepSizeError", "TOLERANCE_RANGE",
     "EVENT_DESCRIPTIONS", "FULLY_OPEN", "FULL_STROKE", "FirstOrderRise", "INPUT_SPECS",
     "INVENTORY", "LEFT_SEAT", "OIL_PHASE", "OIL_REACHED", "OUTPUT_SPECS", "PHASE_NAMES",
     "SEATED", "SPECS", "STANDARD_AMBIENT_PRESSURE", "STANDARD_UPSTREAM_PRESSURE",
     "ValveModel", "ValveParameters", "find_root", "load_calibration",
-    "oil_damping_coefficient", "reference_history", "rk4_step",
+    "oil_damping_coefficient", "reference_history", "rk4_embedded_step", "rk4_step",
     "spring_precompression_for_crack",
 ]

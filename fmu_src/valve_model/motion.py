@@ -40,8 +40,9 @@ Standard library only: this module is bundled into the FMU.
 
 import math
 
-from .integrator import find_root, rk4_step
-from .parameters import INPUT_SPECS, KV_PER_AREA, KV_PER_CV, ValveParameters
+from .integrator import (RK4_DISC_LIMIT, RK4_REAL_LIMIT, SAFETY, find_root,
+                         rk4_embedded_step, rk4_step, step_factor)
+from .parameters import INPUT_SPECS, KV_PER_AREA, KV_PER_CV, TOLERANCE_RANGE, ValveParameters
 
 SEATED, AIR_PHASE, OIL_PHASE, FULLY_OPEN = 0, 1, 2, 3
 PHASE_NAMES = {SEATED: "seated", AIR_PHASE: "air-controlled", OIL_PHASE: "oil-controlled",
@@ -86,10 +87,43 @@ EVENT_DESCRIPTIONS = {
 }
 EVENT_NAMES = frozenset(EVENT_DESCRIPTIONS)
 
-#: Largest |h da/dv| = 2 c s h / m allowed in the oil phase: RK4's stability interval on
-#: the negative real axis ends at 2.785. 2 keeps a margin and every figure of Tables 1, 2
-#: and 4 within 2e-5 of the paper's h = 5e-6 s (docs/internal-step.md); 2.5 did not.
-STIFFNESS_LIMIT = 2.0
+#: A step is proposed at this fraction of RK4's stability bound at its start; a step whose
+#: end state puts it beyond the bound itself is rejected and redone (``_integrate``).
+STABILITY_MARGIN = 0.97
+#: s (times max(1, |t|)): the shortest step the control may ask for. A step that would need
+#: a shorter one fails the advance (``StepSizeError``) and leaves the state as it was.
+MIN_STEP = 1e-12
+#: Indices of ``ValveModel.step_counts``: accepted steps with air (0) or liquid layer 1-3
+#: at the orifice, and rejected steps.
+REJECTED = 4
+
+
+def _acceleration(drive, force, k, c, friction, suction, inv_m):
+    """a(t, x, v) of Eq. (14) with Coulomb friction ``friction`` = f sgn(v): under a held
+    force ``force`` (N) or ``drive(t)``, with the suction bounded by ``suction`` (N) where
+    it is not None (closing through a liquid, cavitation). Each variant computes the same
+    expression in the same order, so they agree to the bit."""
+    if suction is not None:
+        def accel(tt, xx, vv):
+            damping = c * vv * abs(vv)
+            if damping < -suction:
+                damping = -suction
+            return (drive(tt) - k * xx - damping - friction) * inv_m
+    elif force is None:
+        def accel(tt, xx, vv):
+            return (drive(tt) - k * xx - c * vv * abs(vv) - friction) * inv_m
+    elif c == 0.0:  # subtracting c v|v| = +-0.0 changes no bit
+        def accel(tt, xx, vv):
+            return (force - k * xx - friction) * inv_m
+    else:
+        def accel(tt, xx, vv):
+            return (force - k * xx - c * vv * abs(vv) - friction) * inv_m
+    return accel
+
+
+class StepSizeError(ArithmeticError):
+    """The step control cannot meet its tolerance or RK4's stability bound with a step of
+    at least ``MIN_STEP``."""
 
 
 def _finite(value, label, unit):
@@ -103,14 +137,17 @@ def _finite(value, label, unit):
 
 
 def _checked_state(state, x_stroke):
-    """(t, x, v, direction, x_max, events) of a ``get_state`` dict, or ValueError."""
+    """(t, x, v, direction, x_max, step, events) of a ``get_state`` dict, or ValueError."""
     if not isinstance(state, dict):
         raise ValueError(f"state must be a dict, not {type(state).__name__}")
-    missing = {"t", "x", "v", "direction", "x_max", "events"} - set(state)
+    missing = {"t", "x", "v", "direction", "x_max", "step", "events"} - set(state)
     if missing:
         raise ValueError(f"state lacks {sorted(missing)}")
     t, x = _finite(state["t"], "state t", "s"), _finite(state["x"], "state x", "m")
     v, x_max = _finite(state["v"], "state v", "m/s"), _finite(state["x_max"], "state x_max", "m")
+    step = _finite(state["step"], "state step", "s")
+    if not step > 0.0:
+        raise ValueError(f"state step = {step!r} s must be positive")
     if not 0.0 <= x <= x_stroke:
         raise ValueError(f"state x = {x!r} m is outside [0, x_stroke = {x_stroke!r}] m")
     if not x <= x_max <= x_stroke:
@@ -134,43 +171,71 @@ def _checked_state(state, x_stroke):
         if e_t > t:
             raise ValueError(f"state event {event!r} lies after the state's time t = {t!r} s")
         restored.append((e_t, event[1], e_v))
-    return t, x, v, direction, x_max, restored
+    return t, x, v, direction, x_max, step, restored
 
 
 class ValveModel:
     """State and integration of the valve (SI units).
 
+    The integration is RK4 (Eqs. 13-30) under step control (``_integrate``): each step's
+    local error, estimated by the embedded third-order companion
+    (``integrator.rk4_embedded_step``), is kept within ``tolerance`` max(|x|, x_floor) and
+    ``tolerance`` max(|v|, v_floor), and the step within RK4's stability bound for the
+    motion's Jacobian at both its start and its end; ``h`` is the
+    largest step. ``tolerance`` overrides the parameter of that name (the host's, from
+    fmi2SetupExperiment).
+
     >>> model = ValveModel()
     >>> model.advance(0.1, p_command=30e5, p_upstream=5e5)   # a held 29 bar gauge command
     True
     >>> model.phase == OIL_PHASE, round(model.x * 1e3, 3)    # mm
-    (True, 20.992)
+    (True, 20.993)
     >>> model.advance(0.4, p_command=30e5, p_upstream=5e5), model.phase == FULLY_OPEN
     (True, True)
     >>> model.advance(0.5, p_command=30e5, p_upstream=5e5)   # at rest: only the time moves
     False
     """
 
-    def __init__(self, params=None, t0=0.0):
+    def __init__(self, params=None, t0=0.0, tolerance=None):
         self.t = float(t0)
         self.x = 0.0          # m, displacement from the seat
         self.v = 0.0          # m/s, upward positive
         self.direction = 0    # 0 at rest, +1 opening, -1 closing
         self.x_max = 0.0      # m, largest displacement since the poppet last left the seat
         self.events = []      # [(time s, event name, velocity just before the event m/s)]
+        #: RK4 steps taken by this instance: accepted with air (0) or liquid layer 1-3 at
+        #: the orifice, and rejected (``REJECTED``); diagnostics, not part of the state.
+        self.step_counts = [0, 0, 0, 0, 0]
         self._account_from_events()
+        if tolerance is not None:
+            tolerance = _finite(tolerance, "tolerance", "")
+            lo, hi = TOLERANCE_RANGE
+            if not lo <= tolerance <= hi:
+                raise ValueError(f"tolerance = {tolerance!r} is outside the range the step "
+                                 f"control supports [{lo:g}, {hi:g}]")
+        self._tolerance = tolerance
         self._configure(ValveParameters.reference() if params is None else params)
+        self.step = self.params.h  # s, the step control's next step
+
+    @property
+    def tolerance(self):
+        """The relative tolerance the step control uses (the host's, else the parameter)."""
+        return self.params.tolerance if self._tolerance is None else self._tolerance
 
     def _configure(self, params):
         """What the loop needs from the parameters, computed once per parameter set."""
         self.params = p = params
         self._constants = (p.k, p.f, 1.0 / p.m, p.h, p.x_stroke)
+        omega = math.sqrt(p.k / p.m)
+        self._control = (self.tolerance, p.x_floor, p.v_floor, 2.0 * omega,
+                         RK4_DISC_LIMIT / omega if omega > 0.0 else math.inf)
         layers = p.layers  # Eq. (8) for each liquid layer
         self._boundaries = tuple(x for x, _ in layers)
         self._dampings = tuple(c for _, c in layers)
         self._cavitation = p.cavitation_force
         self._held, self._held_force = None, 0.0  # last held (p_command, p_upstream), F(t)
         self._rests_under = None  # held (p_command, p_upstream) under which it rests
+        self._fsal = None  # (held pressures, t, x, v, a): K1 of the next step, if known
 
     def retune(self, params):
         """Go on from the present state with other parameters (an actuated orifice, a new
@@ -211,7 +276,7 @@ class ValveModel:
 
     def get_state(self):
         return {"t": self.t, "x": self.x, "v": self.v, "direction": self.direction,
-                "x_max": self.x_max,
+                "x_max": self.x_max, "step": self.step,
                 "events": [list(e) for e in self.events]}
 
     def set_state(self, state):
@@ -219,12 +284,14 @@ class ValveModel:
 
         The state must be one this model can be in: finite, x within [0, x_stroke], x_max
         within [x, x_stroke], direction -1, 0 or +1 and consistent with the sign of v (0 at
-        rest), events of known names. On error nothing changes.
+        rest), the step control's next step positive, events of known names. On error
+        nothing changes.
         """
         checked = _checked_state(state, self.params.x_stroke)
-        self.t, self.x, self.v, self.direction, self.x_max, self.events = checked
+        (self.t, self.x, self.v, self.direction, self.x_max, self.step,
+         self.events) = checked
         self._account_from_events()
-        self._rests_under = None
+        self._rests_under = self._fsal = None
 
     # --- what happened: the latest of each event, counted -------------------------------
     def _account(self, t, name, velocity):
@@ -354,15 +421,15 @@ class ValveModel:
             driving_force = self.driving_force
             drive = lambda t: driving_force(pc(t), pu(t))  # noqa: E731
         # Events are only ever appended, so their count is enough to roll them back.
-        snapshot = (self.t, self.x, self.v, self.direction, self.x_max, len(self.events))
+        snapshot = (self.t, self.x, self.v, self.direction, self.x_max, len(self.events),
+                    self.step)
         self._rests_under = None
         try:
             rested = self._integrate(t_end, drive, held)
-            if not (math.isfinite(self.x) and math.isfinite(self.v)):
-                raise ArithmeticError(f"the integration diverged (x = {self.x!r} m, "
-                                      f"v = {self.v!r} m/s); reduce h = {self.params.h!r} s")
         except BaseException:
-            self.t, self.x, self.v, self.direction, self.x_max, n_events = snapshot
+            (self.t, self.x, self.v, self.direction, self.x_max, n_events,
+             self.step) = snapshot
+            self._fsal = None
             if len(self.events) != n_events:
                 del self.events[n_events:]
                 self._account_from_events()
@@ -370,24 +437,51 @@ class ValveModel:
         self.t = t_end  # no drift: the end time is the requested one
         if rested:
             self._rests_under = self._held
-        return snapshot[1:] != (self.x, self.v, self.direction, self.x_max, len(self.events))
+        return snapshot[1:6] != (self.x, self.v, self.direction, self.x_max, len(self.events))
+
 
     def _integrate(self, t_end, drive, held):
-        """The event-exact RK4 loop; True if it ended at rest under a constant force."""
+        """The event-exact RK4 loop under step control; True if it ended at rest under a
+        constant force.
+
+        Stability. The Jacobian of (x' = v, v' = a) is [[0, 1], [-k/m, -beta]], beta =
+        2 c |v| / m (Eq. 14; 0 in the air phase and where cavitation bounds the suction).
+        Its eigenvalues are real, the larger at most beta, when beta >= 2 omega (omega^2 =
+        k/m): a step is stable if h beta <= RK4_REAL_LIMIT; else they are complex with
+        |lambda| = omega: stable if h omega <= RK4_DISC_LIMIT (``integrator``).
+
+        Each step starts from the controller's proposal ``self.step``, at most ``h``, and
+        at most STABILITY_MARGIN times the stable step at its start, judged at the larger
+        of |v| and the speed sqrt(|F| / c) the net force F drives the poppet towards (after
+        a velocity reset or a break-away |v| alone would allow any step). The first step
+        after an event or a change of the force is also sized for the stiff transient it
+        starts. A step is accepted if its error estimate is within the tolerance, if it is
+        within the stable step at its end state, and if x moved in the direction of
+        motion; else it is redone shorter (``integrator.step_factor``, or the stable step
+        at the end), down to MIN_STEP (``StepSizeError``). The next proposal follows from
+        the accepted step's error; it starts again from ``h`` when the poppet breaks away
+        from rest.
+        """
         k, f, inv_m, h, x_stroke = self._constants
+        tol, x_floor, v_floor, two_omega, omega_step = self._control
         boundaries, dampings, cavitation = self._boundaries, self._dampings, self._cavitation
         record = self._record
+        counts = self.step_counts
         rested = False
         sliver = 1e-12 * max(1.0, abs(t_end))
+        shortest = MIN_STEP * max(1.0, abs(t_end))
         events = self.events
         t, x, v, d = self.t, self.x, self.v, self.direction
         x_max = self.x_max
+        proposal = self.step
+        fsal, self._fsal = (self._fsal if held else None), None
+        configured = False  # the fluid at the orifice, its bound and accel are set up
         while t < t_end:
             if x > x_max:
                 x_max = x
             remaining = t_end - t
-            step = remaining if remaining - h <= sliver else h  # no sliver of a step at the end
             if d == 0:  # at rest: seated, at full stroke, or stopped mid-stroke
+                step = remaining if remaining - h <= sliver else h  # no sliver at the end
                 self.x = x
                 d = self._break_away(drive(t) - k * x)
                 if d == 0:
@@ -409,62 +503,120 @@ class ValveModel:
                     record(t, LEFT_FULL_STROKE, 0.0)
                 elif not (events and events[-1][0] == t):  # not the restart after a reset
                     record(t, STARTED, 0.0)
+                proposal, configured = h, False
                 continue
-            # moving in direction d: the fluid at the orifice and the next boundary are fixed
-            # for the step (moving down, a boundary at x belongs to the region above)
-            n = 0
-            for boundary in boundaries:
-                if boundary < x or (boundary == x and d > 0):
-                    n += 1
-            c = dampings[n - 1] if n else 0.0
-            if d > 0:
-                bound = boundaries[n] if n < len(boundaries) else x_stroke
-            else:
-                bound = boundaries[n - 1] if n and boundaries[n - 1] > 0.0 else 0.0
-            friction = f * d
-            suction = cavitation if (d < 0 and c > 0.0) else None
+            if not configured:
+                # moving in direction d: the fluid at the orifice and the next boundary are
+                # fixed until the next event (moving down, a boundary at x belongs to the
+                # region above)
+                n = 0
+                for boundary in boundaries:
+                    if boundary < x or (boundary == x and d > 0):
+                        n += 1
+                c = dampings[n - 1] if n else 0.0
+                if d > 0:
+                    bound = boundaries[n] if n < len(boundaries) else x_stroke
+                else:
+                    bound = boundaries[n - 1] if n and boundaries[n - 1] > 0.0 else 0.0
+                suction = cavitation if (d < 0 and c > 0.0) else None
+                accel = _acceleration(drive, self._held_force if held else None, k, c,
+                                      f * d, suction, inv_m)
+                if fsal is not None and fsal[:4] == (self._held, t, x, v):
+                    a0 = fsal[4]  # K1 of this step, computed at the end of the last call
+                else:
+                    a0 = accel(t, x, v)
+                fsal = None
+                configured = True
+                two_c_inv_m = 2.0 * c * inv_m  # beta = 2 c |v| / m: RK4's stiffness
+                # beyond the cavitation limit the force no longer depends on v
+                top_speed = math.sqrt(suction / c) if suction is not None else math.inf
+                step = proposal if proposal < h else h
+                if c > 0.0:
+                    # a step that starts a transient (after an event or a change of the
+                    # force): the companion's error on e' = -beta e is about
+                    # (h beta)^4 / 72 |e|, with e = |a| / beta the velocity it relaxes
+                    speed = max(abs(v), math.sqrt(abs(a0) / (c * inv_m)))
+                    beta = two_c_inv_m * min(speed, top_speed)
+                    if beta > 0.0 and a0 != 0.0:
+                        allowed = tol * max(abs(v), v_floor)
+                        first = SAFETY * (72.0 * allowed * beta / abs(a0)) ** 0.25 / beta
+                        if first < proposal:
+                            proposal = first
+
+            step = proposal if proposal < h else h
             if c > 0.0:
-                # Keep |h da/dv| = 2 c |v| h / m <= STIFFNESS_LIMIT, inside RK4's stability
-                # interval, for the larger of |v| and the speed sqrt(|F|/c) that the present
-                # net force F drives it towards (from rest, |v| alone would allow any step);
-                # beyond the cavitation limit the force no longer depends on v.
-                damping = c * v * abs(v)
-                if suction is not None and damping < -suction:
-                    damping = -suction
-                net = drive(t) - k * x - damping - friction  # N
-                speed = max(abs(v), math.sqrt(abs(net) / c))
-                if suction is not None:
-                    speed = min(speed, math.sqrt(suction / c))
-                stiff = 2.0 * c * speed * inv_m * step / STIFFNESS_LIMIT
-                if stiff > 1.0:
-                    step /= stiff
-
-            if suction is None:
-                def accel(tt, xx, vv):  # Eq. (14) with Coulomb friction
-                    return (drive(tt) - k * xx - c * vv * abs(vv) - friction) * inv_m
+                speed = v if v > 0.0 else -v
+                drift = math.sqrt((a0 if a0 > 0.0 else -a0) / (c * inv_m))  # sqrt(|F| / c)
+                if drift > speed:
+                    speed = drift
+                beta = two_c_inv_m * (speed if speed < top_speed else top_speed)
+                stable = RK4_REAL_LIMIT / beta if beta >= two_omega else omega_step
             else:
-                def accel(tt, xx, vv):  # closing: the suction is limited by cavitation
-                    damping = c * vv * abs(vv)
-                    if damping < -suction:
-                        damping = -suction
-                    return (drive(tt) - k * xx - damping - friction) * inv_m
+                stable = omega_step
+            if step > STABILITY_MARGIN * stable:
+                step = STABILITY_MARGIN * stable
+            cut = remaining - step <= sliver  # the last step of the interval: ends on t_end
+            if cut:
+                step = remaining
+            rejected = False
+            while True:
+                x1, v1, a1, err_x, err_v = rk4_embedded_step(accel, t, x, v, step, a0)
+                scale_x, scale_v = abs(x1), abs(v1)
+                if abs(x) > scale_x:
+                    scale_x = abs(x)
+                if abs(v) > scale_v:
+                    scale_v = abs(v)
+                err = abs(err_x) / (tol * (scale_x if scale_x > x_floor else x_floor))
+                err_v = abs(err_v) / (tol * (scale_v if scale_v > v_floor else v_floor))
+                if err_v > err:
+                    err = err_v
+                if c > 0.0:  # RK4's stability bound at the end state
+                    beta = two_c_inv_m * (abs(v1) if abs(v1) < top_speed else top_speed)
+                    end_stable = RK4_REAL_LIMIT / beta if beta >= two_omega else omega_step
+                else:
+                    end_stable = omega_step
+                if not (x1 - x1 == 0.0 and v1 - v1 == 0.0 and err_v == err_v):
+                    err = math.nan  # not finite: the step blew up
+                elif err <= 1.0 and step <= end_stable and (x1 - x) * d >= 0.0:
+                    break
+                counts[REJECTED] += 1
+                retry = step * step_factor(err, True) if not err <= 1.0 else step
+                if step > end_stable and STABILITY_MARGIN * end_stable < retry:
+                    retry = STABILITY_MARGIN * end_stable
+                if retry >= step:  # within tolerance, but x moved against the motion
+                    retry = 0.5 * step
+                if retry < shortest:
+                    raise StepSizeError(
+                        f"the step control cannot go on at t = {t!r} s (x = {x!r} m, v = "
+                        f"{v!r} m/s): it would need a step below {shortest:g} s (error "
+                        f"estimate {err:.3g} times tolerance = {tol:g}, stable step "
+                        f"{end_stable:.3g} s at the end)")
+                step, rejected, cut = retry, True, False
+            counts[n] += 1
+            factor = step_factor(err, rejected)
+            if cut:  # a step shortened to end the interval says little about the next
+                if step * factor > proposal:
+                    proposal = step * factor
+            else:
+                proposal = step * factor
 
-            x1, v1 = rk4_step(accel, t, x, v, step)
             crosses = (x1 - bound) * d >= 0.0
             reverses = v1 * d <= 0.0
             if reverses and v == 0.0 and not crosses:
                 # started from rest but the force fell away within the step: retry shorter
+                # (the half step's error is within the accepted full step's)
+                configured = False
                 if step > 1e-15:
                     h_retry = 0.5 * step
                     x1, v1 = rk4_step(accel, t, x, v, h_retry)
                     if v1 * d > 0.0:
                         t, x, v = t + h_retry, x1, v1
                         continue
-                t = t_end if step == remaining else t + step
+                t = t_end if cut else t + step
                 d = 0
                 continue
             if not (crosses or reverses):
-                t, x, v = (t_end if step == remaining else t + step), x1, v1
+                t, x, v, a0 = (t_end if cut else t + step), x1, v1, a1
                 continue
             s_event, kind = step, None
             if crosses:
@@ -477,6 +629,7 @@ class ValveModel:
                     s_event, kind = s_v, "velocity"
             x_e, v_e = rk4_step(accel, t, x, v, s_event)
             t += s_event
+            configured = False
             if kind == "velocity":
                 x, v, d = min(max(x_e, 0.0), x_stroke), 0.0, 0
                 record(t, STOPPED, v_e)
@@ -499,6 +652,9 @@ class ValveModel:
             else:
                 x, v = bound, v_e
                 record(t, LAYER_LEFT, v_e)
+        if held and configured and d != 0:
+            self._fsal = (self._held, t, x, v, a0)
         self.t, self.x, self.v, self.direction = t, x, v, d
         self.x_max = max(x_max, x)
+        self.step = proposal
         return rested

@@ -27,10 +27,20 @@ PORT_DIAMETER = 0.170  # m, paper Fig. 1c (D_in = D_out)
 STANDARD_UPSTREAM_PRESSURE = 5.0e5  # Pa absolute, paper's standard reference
 STANDARD_AMBIENT_PRESSURE = 1.0e5  # Pa absolute (downstream and chamber 3), paper
 CRACK_PRESSURE_GAUGE = 18.32e5  # Pa gauge, paper Table 1 (simulation)
-#: s, the default internal RK4 step: the largest of the accuracy study's steps that keeps
-#: every figure of Tables 1, 2 and 4 within 1e-4 (relative; 6e-5 measured) of the paper's
-#: h = 5e-6 s, with one step of headroom (``valve-step-study``, docs/internal-step.md; the criterion is 5e-4).
+#: s, the default largest internal RK4 step. The error control chooses the steps below it
+#: (in the air phase about 3e-4 s at the default tolerance); it is also the stride at which
+#: a poppet at rest under a command history (a function of time) is checked for break-away
+#: between the events it finds exactly (docs/step-control.md).
 DEFAULT_INTERNAL_STEP = 2e-3
+#: The relative tolerances the step control supports: below, round-off competes with the
+#: error estimate; above, the estimate no longer describes the error.
+TOLERANCE_RANGE = (1e-12, 1e-2)
+#: Default relative tolerance of the step control: the loosest of the accuracy study's
+#: tolerances at which every case of its matrix meets every criterion
+#: (``valve-step-study``, docs/step-control.md).
+DEFAULT_TOLERANCE = 1e-6
+#: Magnitudes below which the step control judges the error absolutely (m, m/s).
+DEFAULT_X_FLOOR, DEFAULT_V_FLOOR = 1e-3, 1e-2
 #: Kv (m3/h) of an opening of area A and discharge coefficient C_d: the flow of water
 #: (1000 kg/m3) at a pressure drop of 1 bar (IEC 60534-1), Q = C_d A sqrt(2 dp / rho).
 KV_PER_AREA = 3600.0 * math.sqrt(2.0 * 1e5 / 1000.0)
@@ -128,10 +138,18 @@ _SPECS = (
          "curtain area)"),
     Spec("g", "m/s2", 0.0, 100.0, "Gravitational acceleration (valve stem vertical)",
          "standard gravity"),
-    Spec("h", "s", 1e-9, 1e-2, "Internal RK4 step (a step is shortened to end on an event, "
-         "and in the oil phase where the damping is stiff)",
-         "chosen by an accuracy study (docs/internal-step.md): Tables 1, 2 and 4 within "
-         "0.006 % of the paper's 5e-6 s"),
+    Spec("h", "s", 1e-9, 1e-2, "Largest internal RK4 step: the step control chooses each "
+         "step below it from its error estimate and RK4's stability bound, and shortens it "
+         "to end on an event", "chosen (docs/step-control.md)"),
+    Spec("tolerance", "1", TOLERANCE_RANGE[0], TOLERANCE_RANGE[1], "Relative tolerance of "
+         "the internal RK4 step control, used when the host gives none in "
+         "fmi2SetupExperiment: each step's local error estimate is kept within tolerance "
+         "max(|x|, x_floor) in x and tolerance max(|v|, v_floor) in v",
+         "chosen by an accuracy study (docs/step-control.md)"),
+    Spec("x_floor", "m", 1e-9, 1.0, "Displacement below which the step control judges the "
+         "error in x against x_floor instead of |x|", "chosen (1 mm)", "mm"),
+    Spec("v_floor", "m/s", 1e-9, 100.0, "Speed below which the step control judges the "
+         "error in v against v_floor instead of |v|", "chosen (1 cm/s)"),
 )
 SPECS = {spec.name: spec for spec in _SPECS}
 #: Parameters that may change between steps: the actuated orifice, and the liquid
@@ -301,6 +319,9 @@ class ValveParameters:
     C_d_valve: float
     g: float
     h: float
+    tolerance: float
+    x_floor: float
+    v_floor: float
 
     def __post_init__(self):
         for spec in _SPECS:
@@ -326,7 +347,8 @@ class ValveParameters:
             n_layers=1, oil_thickness=5e-3, rho_layer2=1000.0, layer2_thickness=5e-3,
             rho_layer3=1000.0,
             x_stroke=30e-3, p_ambient=STANDARD_AMBIENT_PRESSURE, p_vapour=2e3,
-            C_d_valve=0.7, g=9.80665, h=DEFAULT_INTERNAL_STEP,
+            C_d_valve=0.7, g=9.80665, h=DEFAULT_INTERNAL_STEP, tolerance=DEFAULT_TOLERANCE,
+            x_floor=DEFAULT_X_FLOOR, v_floor=DEFAULT_V_FLOOR,
         )
 
     def with_changes(self, **changes):
