@@ -36,6 +36,11 @@ call as that call's status (and keeps FMI 2.0's state machine):
   unknown variable, a ``doStep`` that cannot be carried out (an input was refused, the
   start time is not the FMU's time, the integration fails), a state that cannot be
   restored. The model state is left as it was.
+- ``fmi2Error`` from ``fmi2SetupExperiment``: a tolerance that is not finite and positive;
+  ``fmi2Warning``: one outside the range the step control supports, which is clamped
+  (``valve_model.TOLERANCE_RANGE``). The host's tolerance replaces the parameter
+  ``tolerance``; a ``doStep`` whose step control would need a step below its floor is
+  refused with ``fmi2Error`` (``valve_model.StepSizeError``), the state as it was.
 - ``fmi2Discard``: an input that is not finite or outside its range, at ``fmi2SetReal``
   (FMI 2.0, section 2.1.3): the value is not taken, and the next ``doStep`` is refused
   with fmi2Error until a valid value is set.
@@ -69,13 +74,13 @@ try:  # never raise while pythonfmu's binary loads this module: that crashes the
     if __package__:  # inside the FMU: the model bundled beside this module
         from .valve_model import (CALCULATED, EVENT_DESCRIPTIONS, INPUT_SPECS, INVENTORY,
                                   OUTPUT_SPECS, SEATED, SPECS, STANDARD_UPSTREAM_PRESSURE,
-                                  ValveModel, ValveParameters, load_calibration,
-                                  reference_history)
+                                  TOLERANCE_RANGE, ValveModel, ValveParameters,
+                                  load_calibration, reference_history)
     else:  # the source tree
         from valve_model import (CALCULATED, EVENT_DESCRIPTIONS, INPUT_SPECS, INVENTORY,
                                  OUTPUT_SPECS, SEATED, SPECS, STANDARD_UPSTREAM_PRESSURE,
-                                 ValveModel, ValveParameters, load_calibration,
-                                 reference_history)
+                                 TOLERANCE_RANGE, ValveModel, ValveParameters,
+                                 load_calibration, reference_history)
     # This build's defaults and reference command history, read once: its extraction
     # folder may be deleted later while the process keeps the module.
     _CALIBRATION = load_calibration()
@@ -128,6 +133,7 @@ class PoppetValve(Fmi2Slave):
         self._readout = None  # the outputs, computed when first read after a change
         self._held = None     # (p_command, p_upstream) applied at the end of the last step
         self._start_time = 0.0
+        self._host_tolerance = None  # fmi2SetupExperiment's tolerance, if it gave one
         self._model = None   # built at the end of initialization
         self._rest_told = False  # the front was told that the model rests (REST)
         if _LOAD_ERROR:
@@ -305,6 +311,20 @@ class PoppetValve(Fmi2Slave):
     # --- FMI life cycle -----------------------------------------------------------------------
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._start_time = _as_float(start_time)
+        if tolerance is None:  # toleranceDefined false: the parameter tolerance applies
+            self._host_tolerance = None
+            return
+        value, (lo, hi) = _as_float(tolerance), TOLERANCE_RANGE
+        if not (math.isfinite(value) and value > 0.0):
+            self._refuse(f"fmi2SetupExperiment: tolerance = {value!r} is not a finite "
+                         f"positive number (a relative tolerance; the step control "
+                         f"supports [{lo:g}, {hi:g}])")
+            return
+        used = min(max(value, lo), hi)
+        if used != value:
+            self.log(f"fmi2SetupExperiment: tolerance = {value!r} is outside what the step "
+                     f"control supports [{lo:g}, {hi:g}]: {used!r} is used", Fmi2Status.warning)
+        self._host_tolerance = used
 
     def exit_initialization_mode(self):
         if self._model is not None or self._error is not None:
@@ -312,11 +332,17 @@ class PoppetValve(Fmi2Slave):
         try:
             if not math.isfinite(self._start_time):
                 raise ValueError(f"start time = {self._start_time!r} s is not finite")
-            model = ValveModel(self._valve_parameters(), t0=self._start_time)
+            model = ValveModel(self._valve_parameters(), t0=self._start_time,
+                               tolerance=self._host_tolerance)
         except Exception as exc:  # an escaping exception would be fmi2Fatal
             self._refuse(f"invalid parameters: {exc}")
             return
         self._model, self._readout = model, None
+        set_to = self._params["tolerance"]
+        if set_to != _DEFAULTS["tolerance"] and model.tolerance != set_to:
+            self.log(f"the parameter tolerance = {set_to!r} is not used: the host's "
+                     f"tolerance {model.tolerance!r} from fmi2SetupExperiment applies",
+                     Fmi2Status.warning)
 
     def do_step(self, current_time, step_size):
         model, inputs = self._model, self._inputs
@@ -391,6 +417,7 @@ class PoppetValve(Fmi2Slave):
             "command_set": self._command_set,
             "refused": dict(self._refused),
             "start_time": self._start_time,
+            "tolerance": self._host_tolerance,
             "error": self._error,
             "model": None if self._model is None else self._model.get_state(),
         }
@@ -402,13 +429,14 @@ class PoppetValve(Fmi2Slave):
             self._refuse(f"fmi2SetFMUstate: the state cannot be restored ({exc}); the FMU "
                          f"kept its previous state", latch=False)
             return
-        (params, valve, pending, inputs, command_set, refused, start_time, error,
+        (params, valve, pending, inputs, command_set, refused, start_time, tolerance, error,
          model) = restored
         self._params.update(params)  # in place: the getters hold these dicts
         self._inputs.update(inputs)
         self._valve, self._pending, self._command_set = valve, pending, command_set
         self._refused, self._readout, self._held = refused, None, None
         self._start_time, self._model, self._error = start_time, model, error
+        self._host_tolerance = tolerance
         self._rest_told = False
 
     @staticmethod
@@ -440,7 +468,7 @@ def _checked_fmu_state(state):
         raise ValueError(f"not a state of this FMU build (version {state.get('version')!r}, "
                          f"build {state.get('build')!r})")
     for key in ("parameters", "pending", "inputs", "command_set", "refused", "start_time",
-                "error", "model"):
+                "tolerance", "error", "model"):
         if key not in state:
             raise ValueError(f"the state has no {key!r}")
     missing = [n for n in SPECS if n not in state["parameters"]] + [
@@ -456,15 +484,21 @@ def _checked_fmu_state(state):
     start_time = float(state["start_time"])
     if not math.isfinite(start_time):
         raise ValueError(f"start_time = {start_time!r} s is not finite")
+    tolerance = state["tolerance"]
+    if tolerance is not None:
+        tolerance = float(tolerance)
+        if not TOLERANCE_RANGE[0] <= tolerance <= TOLERANCE_RANGE[1]:  # False for NaN
+            raise ValueError(f"tolerance = {tolerance!r} is outside [{TOLERANCE_RANGE[0]:g}, "
+                             f"{TOLERANCE_RANGE[1]:g}]")
     error = state["error"]
     if error is not None and not isinstance(error, str):
         raise ValueError(f"error = {error!r} is not a message")
     model = None
     if state["model"] is not None:
-        model = ValveModel(valve)
+        model = ValveModel(valve, tolerance=tolerance)
         model.set_state(state["model"])
     return (params, valve, pending, inputs, bool(state["command_set"]), refused, start_time,
-            error, model)
+            tolerance, error, model)
 
 
 def _as_float(value):

@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from valve_model import (AIR_PHASE, CALCULATED, FULL_STROKE, FULLY_OPEN, INPUT_SPECS, LEFT_SEAT,
-                         OIL_PHASE, OIL_REACHED, OUTPUT_SPECS, SEATED, SPECS, ValveParameters,
-                         load_calibration)
+from valve_model import (AIR_PHASE, CALCULATED, DEFAULT_TOLERANCE, FULL_STROKE, FULLY_OPEN,
+                         INPUT_SPECS, LEFT_SEAT, OIL_PHASE, OIL_REACHED, OUTPUT_SPECS, SEATED,
+                         SPECS, ValveParameters, load_calibration)
 from valve_model.command import reference_history
 from valve_tools import bundle, fmu_run, plain
 from valve_tools.fmu_run import FmuInstance, FmuRunError
@@ -123,6 +123,7 @@ def test_description_has_units_bounds_and_exact_defaults(valve_fmu):
                                                            index["D_stem"]), key=int))
     experiment = root.find("DefaultExperiment").attrib
     assert float(experiment["stopTime"]) > 0 and float(experiment["stepSize"]) > 0
+    assert float(experiment["tolerance"]) == DEFAULT_TOLERANCE  # the step control's default
 
 
 def test_calculated_parameters_follow_the_designers_values(valve_fmu):

@@ -10,7 +10,7 @@ only. This module adds what an FMI 2.0 importer expects and ``fmpy validate`` ch
 - ``dependencies=""`` on the outputs (computed in doStep only: no direct feed-through);
 - a complete ``ModelStructure`` with ``InitialUnknowns`` (the outputs, and the calculated
   parameters with the parameters each depends on);
-- a ``DefaultExperiment``.
+- a ``DefaultExperiment`` with the step control's default tolerance.
 
 The FMU's binaries never read ``modelDescription.xml``, so completing it after pythonfmu's
 build is safe (``valve_tools.build`` does it). Variables are matched by name, so the order in
@@ -19,7 +19,8 @@ which the slave registers them does not matter.
 
 import xml.etree.ElementTree as ET
 
-from valve_model import CALCULATED, INPUT_SPECS, OUTPUT_SPECS, SPECS, ValveParameters
+from valve_model import (CALCULATED, DEFAULT_TOLERANCE, INPUT_SPECS, OUTPUT_SPECS, SPECS,
+                         ValveParameters)
 
 #: name -> (base-unit exponents, {display unit: factor}); value_display = factor * value_SI
 UNITS = {
@@ -40,7 +41,10 @@ UNITS = {
     "1": ({}, {}),
 }
 
-DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "1.0", "stepSize": "0.0001"}
+#: The default tolerance is the step control's (a host that passes it on to
+#: fmi2SetupExperiment, as fmpy does, gets the parameter's default behaviour).
+DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "1.0", "stepSize": "0.0001",
+                      "tolerance": repr(DEFAULT_TOLERANCE)}
 
 #: The FMI 2.0 schema's order of the children of fmiModelDescription.
 _ORDER = ("ModelExchange", "CoSimulation", "UnitDefinitions", "TypeDefinitions",
