@@ -43,7 +43,8 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path[:0] = [str(ROOT / "src"), str(HERE)]
 
-from valve_tools import fmu_run, native  # noqa: E402  (fmu_run imports no valve_model)
+from valve_tools.packaging import native  # noqa: E402
+from valve_tools.running import fmu_run  # noqa: E402  (fmu_run imports no valve_model)
 
 PAPER_STEP = 5e-6
 ORIFICES = {"4mm": 4e-3, "2mm": 2e-3}
@@ -155,7 +156,7 @@ def _opening_lines(host, d_orifice, h, comm, stop=1.0):
 
 
 def _figures(stdout, grid, held):
-    from valve_tools.metrics import Trajectory, measure_opening  # imports valve_model
+    from valve_tools.figures.metrics import Trajectory, measure_opening  # imports valve_model
     reals = [[float(x) for x in line.split()[2:]] for line in stdout.splitlines()
              if line.startswith("get_real OK")]
     phase = [int(line.split()[2]) for line in stdout.splitlines()
@@ -254,8 +255,8 @@ def compiled(repeat):
     from valve_model import ValveParameters
     from valve_model.motion import STIFFNESS_LIMIT
 
-    from valve_tools import plain
-    from valve_tools.metrics import measure_opening
+    from valve_tools.running import plain
+    from valve_tools.figures.metrics import measure_opening
     opening = compiled_opening()
     if opening is None:
         return None
@@ -339,7 +340,7 @@ def main(argv=None):
 
         if not args.no_studies:
             from study_throughput import measure, table3_cases
-            from valve_tools.study import DEFAULT_CSV, STUDY_INTERVAL
+            from valve_tools.studies.study import DEFAULT_CSV, STUDY_INTERVAL
             cases = table3_cases(args.fmu, 24)
             options = {"command_csv": str(DEFAULT_CSV), "output_interval": STUDY_INTERVAL}
             serial = measure("serial", args.fmu, cases, 0, **options)

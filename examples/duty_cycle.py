@@ -21,7 +21,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from valve_tools.fmu_run import FmuInstance  # noqa: E402
+from valve_tools.running.fmu_run import FmuInstance  # noqa: E402
 
 OPEN, SHUT, VENT = 50e5, 1e5, 0.02  # Pa abs, Pa abs, s
 #: (time the command opens, how long it is held open, changes made before it) per cycle

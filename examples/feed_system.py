@@ -4,7 +4,7 @@ the opening valve to ambient, co-simulated at a fixed communication step.
     .venv/bin/python examples/feed_system.py --fmu valve.fmu [--volume 2.0] [--output DIR]
 
 The tank is a Python model here (the other side of the coupling); the valve is valve.fmu,
-driven call by call through fmpy (``valve_tools.fmu_run.FmuInstance``). At each
+driven call by call through fmpy (``valve_tools.running.fmu_run.FmuInstance``). At each
 communication point the master sets the valve's upstream pressure to the tank pressure and
 reads the valve's effective flow area back; both are held over the step (a Jacobi
 co-simulation). The valve's command pressure is left to the FMU, which applies the
@@ -37,7 +37,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from valve_tools.fmu_run import FmuInstance  # noqa: E402
+from valve_tools.running.fmu_run import FmuInstance  # noqa: E402
 
 GAMMA, R_N2, T0 = 1.4, 296.8, 293.15  # nitrogen: heat capacity ratio, J/(kg K), K
 P_TANK, P_AMBIENT = 5e5, 1e5  # Pa absolute

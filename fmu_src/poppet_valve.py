@@ -4,7 +4,7 @@ It holds no physics. It stores the FMI variables, builds a ``valve_model.ValveMo
 ``valve_model.ValveParameters`` when initialization ends, and in each ``doStep`` advances it
 with the inputs held at the values set before the step. Names, defaults, descriptions and
 bounds come from ``valve_model.parameters``; units, bounds and the model structure are added
-to ``modelDescription.xml`` after the build by ``valve_tools.fmu_description``.
+to ``modelDescription.xml`` after the build by ``valve_tools.packaging.fmu_description``.
 
 Interface
 ---------

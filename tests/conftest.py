@@ -21,5 +21,5 @@ def valve_fmu(tmp_path_factory):
         if not path.is_file():
             pytest.fail(f"VALVE_FMU={given} is not a file")
         return path
-    from valve_tools.build import build_fmu
+    from valve_tools.packaging.build import build_fmu
     return build_fmu(tmp_path_factory.mktemp("fmu") / "valve.fmu")

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from valve_tools import bundle
-from valve_tools.build import NoFrontWarning, build_fmu
+from valve_tools.running import bundle
+from valve_tools.packaging.build import NoFrontWarning, build_fmu
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = str(ROOT / "src")
@@ -20,7 +20,7 @@ _RUN = r"""
 import json, shutil, sys
 sys.path.insert(0, SRC)
 from fmpy import extract, simulate_fmu
-from valve_tools import bundle
+from valve_tools.running import bundle
 def run(path):
     r = simulate_fmu(path, stop_time=0.05, output_interval=1e-3, output=["x", "x_max"],
                      start_values={"p_command": 25e5})

@@ -6,8 +6,8 @@ without calling the Python slave at all."""
 import pytest
 
 from valve_model import DEFAULT_INTERNAL_STEP, ValveModel
-from valve_tools import step_accuracy
-from valve_tools.fmu_run import FmuInstance
+from valve_tools.studies import step_accuracy
+from valve_tools.running.fmu_run import FmuInstance
 
 
 @pytest.fixture(scope="module")
@@ -87,7 +87,7 @@ def test_a_resting_fmu_does_not_even_call_the_slave(valve_fmu, monkeypatch):
         moving = len(calls)
         assert moving < 60 and fmu.get("phase") == 3
         # the slave's own time catches up when the state is read ...
-        from valve_tools import bundle
+        from valve_tools.running import bundle
         state = fmu.get_state()
         assert bundle.split_state(fmu.serialize(state))[2]["model"]["t"] == t  # exactly
         # two steps hand the rested time over: up to the last step, then that step, so

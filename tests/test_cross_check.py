@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from valve_tools import cross_check
+from valve_tools.packaging import cross_check
 
 
 @pytest.fixture(scope="module")

@@ -44,7 +44,7 @@ def test_the_tank_empties_through_the_valve_and_keeps_its_mass(valve_fmu):
     # the coupling matters: the falling tank pressure lowers the force that holds the
     # poppet shut, so it opens faster than at a constant 5 bar (by 9 ms with the reference
     # calibration; required: more than five communication steps)
-    from valve_tools.fmu_run import FmuInstance
+    from valve_tools.running.fmu_run import FmuInstance
     with FmuInstance(valve_fmu) as valve:
         assert valve.initialize(p_upstream=5e5) == "OK"
         t = 0.0

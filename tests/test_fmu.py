@@ -1,7 +1,7 @@
 """The built FMU: description, bundling, agreement with the plain model, errors, state.
 
 The FMU is built once per session (``conftest.valve_fmu``). Its model and adapter live in a
-package named after the build (``valve_tools.bundle``), so even in this pytest process,
+package named after the build (``valve_tools.running.bundle``), so even in this pytest process,
 which imported ``valve_model`` from ``fmu_src/``, an FMU instance runs the copy bundled in
 the FMU's ``resources/`` (``test_in_process_runs_use_the_bundled_model``). Tests that need a
 process that has loaded nothing else run in a fresh process (``fresh_process=True``,
@@ -27,8 +27,8 @@ from valve_model import (AIR_PHASE, CALCULATED, FULL_STROKE, FULLY_OPEN, INPUT_S
                          OIL_PHASE, OIL_REACHED, OUTPUT_SPECS, SEATED, SPECS, ValveParameters,
                          load_calibration)
 from valve_model.command import reference_history
-from valve_tools import bundle, fmu_run, plain
-from valve_tools.fmu_run import FmuInstance, FmuRunError
+from valve_tools.running import bundle, fmu_run, plain
+from valve_tools.running.fmu_run import FmuInstance, FmuRunError
 
 REFERENCE = ValveParameters.reference()
 HIGH_COMMAND = 30e5  # Pa absolute, held: well above the crack pressure
@@ -138,7 +138,7 @@ def test_calculated_parameters_follow_the_designers_values(valve_fmu):
 
 
 def test_bundle_holds_model_package_without_caches(valve_fmu):
-    from valve_tools.build import bundle_package
+    from valve_tools.packaging.build import bundle_package
     names = zipfile.ZipFile(valve_fmu).namelist()
     package = bundle.package_of(valve_fmu)
     assert package == bundle_package()  # named after the sources in fmu_src/
@@ -352,7 +352,7 @@ def test_in_process_runs_use_the_bundled_model(valve_fmu):
 
 
 def test_importing_fmu_run_does_not_import_valve_model():
-    proc = run_fresh("import valve_tools.fmu_run; print('valve_model' in sys.modules)")
+    proc = run_fresh("import valve_tools.running.fmu_run; print('valve_model' in sys.modules)")
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "False"
 
@@ -362,7 +362,7 @@ def test_repeated_loads_in_one_fresh_process(valve_fmu):
     # process keeps the first extraction's modules: the later runs use them (the same
     # build), and nothing reads the deleted folder
     code = ("from fmpy import simulate_fmu\n"
-            "from valve_tools import bundle\n"
+            "from valve_tools.running import bundle\n"
             f"package = bundle.package_of({str(valve_fmu)!r})\n"
             "for _ in range(3):\n"
             f"    r = simulate_fmu({str(valve_fmu)!r}, stop_time=0.02, output_interval=1e-3,\n"
@@ -375,7 +375,7 @@ def test_repeated_loads_in_one_fresh_process(valve_fmu):
 
 
 def test_an_upstream_pressure_given_overrides_the_csvs_column(tmp_path):
-    from valve_tools.fmu_run import REFERENCE_CSV, input_table
+    from valve_tools.running.fmu_run import REFERENCE_CSV, input_table
     csv = str(REFERENCE_CSV)
     assert set(input_table(csv, None, 1.0, 1e-3)["p_upstream"]) == {5e5}  # the CSV's column
     assert set(input_table(csv, 3.5e5, 1.0, 1e-3)["p_upstream"]) == {3.5e5}

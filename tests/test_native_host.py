@@ -17,8 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from valve_tools import fmu_run, metrics, native
-from valve_tools.validate import ORIFICES
+from valve_tools.running import fmu_run
+from valve_tools.figures import metrics
+from valve_tools.packaging import native
+from valve_tools.studies.validate import ORIFICES
 
 CLEAN_ENV = {"PATH": "/usr/bin:/bin"}
 DISTRIBUTION_LIBPYTHON = Path("/usr/lib/x86_64-linux-gnu/libpython3.11.so.1.0")
@@ -421,7 +423,7 @@ def test_long_rests_between_cycles_give_the_plain_models_trajectory(host, fmu_fo
     """Ten seconds at rest between two open-and-close cycles, at 10 ms: the front completes
     the resting steps without the slave, and the trajectory is the plain model's."""
     from valve_model import ValveParameters
-    from valve_tools import plain
+    from valve_tools.running import plain
     _, library, _, vrs = fmu_folder
     dt, stop = 0.01, 12.0
     def command(t):

@@ -10,7 +10,7 @@ from valve_model import (FULL_STROKE, FULLY_OPEN, LEFT_SEAT, OIL_REACHED, SEATED
                          ValveParameters)
 from valve_model.motion import AIR_REGION, LAYER_REACHED, SEAT_REACHED
 from valve_model.parameters import KV_PER_AREA
-from valve_tools.fmu_run import FmuInstance
+from valve_tools.running.fmu_run import FmuInstance
 
 REFERENCE = ValveParameters.reference()
 OPEN, SHUT, UPSTREAM = 30e5, 1e5, 5e5

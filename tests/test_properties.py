@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from valve_model import LEFT_SEAT, ValveModel, ValveParameters
 from valve_model.motion import FULL_STROKE, OIL_REACHED, SEAT_REACHED
-from valve_tools.fmu_run import FmuInstance
+from valve_tools.running.fmu_run import FmuInstance
 
 REFERENCE = ValveParameters.reference()
 UPSTREAM = 5e5

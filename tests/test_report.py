@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from valve_tools import report
-from valve_tools.fmu_run import simulate
-from valve_tools.metrics import FULLY_OPEN, measure_opening
-from valve_tools.reference import ALL_FIGURES, CASES
+from valve_tools.reporting import report
+from valve_tools.running.fmu_run import simulate
+from valve_tools.figures.metrics import FULLY_OPEN, measure_opening
+from valve_tools.figures.reference import ALL_FIGURES, CASES
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -219,7 +219,7 @@ def test_no_oil_note_gives_the_first_arrival_and_the_held_instant(quick_report, 
 
 
 def test_table3_gives_published_rows_against_ours_and_predictions_for_the_withheld(quick_report):
-    from valve_tools.reference import TABLE_3
+    from valve_tools.figures.reference import TABLE_3
     data = json.loads((quick_report / "report.json").read_text(encoding="utf-8"))
     markdown = (quick_report / "report.md").read_text(encoding="utf-8")
     study = data["table3"]

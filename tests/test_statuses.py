@@ -1,4 +1,4 @@
-"""Every row of the status table (``valve_tools.fmi_statuses``, the README) through the
+"""Every row of the status table (``valve_tools.packaging.fmi_statuses``, the README) through the
 built FMU: the status of the call that received the value, the message, and what the
 instance can do afterwards. In this process, through fmpy (its logger formats messages
 as printf does, so they read as the FMU meant them); the same through a C host is in
@@ -15,8 +15,9 @@ from pathlib import Path
 import pytest
 
 from valve_model import SEATED, ValveParameters
-from valve_tools import bundle, fmi_statuses
-from valve_tools.fmu_run import FmuInstance
+from valve_tools.running import bundle
+from valve_tools.packaging import fmi_statuses
+from valve_tools.running.fmu_run import FmuInstance
 
 REFERENCE = ValveParameters.reference()
 HIGH_COMMAND = 30e5  # Pa absolute: opens the valve

@@ -1,4 +1,4 @@
-"""Parameter studies (valve_tools.study): cases and conventions, a study on a local Dask
+"""Parameter studies (valve_tools.studies.study): cases and conventions, a study on a local Dask
 cluster of two workers that gives the same numbers as serial runs of the FMU, and a
 failing case reported while the others complete.
 
@@ -15,8 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from valve_tools import fmu_run, study
-from valve_tools.metrics import measure_opening
+from valve_tools.running import fmu_run
+from valve_tools.studies import study
+from valve_tools.figures.metrics import measure_opening
 
 pytest.importorskip("distributed")
 
@@ -160,7 +161,7 @@ def test_grid_only_study_writes_no_plot_says_why_and_removes_a_stale_one(valve_f
     stale = out / "grid-tornado.png"
     stale.write_bytes(b"a plot of an earlier study")
     proc = subprocess.run(
-        [sys.executable, "-m", "valve_tools.study", "--fmu", str(valve_fmu), "--input",
+        [sys.executable, "-m", "valve_tools.studies.study", "--fmu", str(valve_fmu), "--input",
          str(command_csv), "--grid", "x_air=-10%", "--grid", "k=-10%", "--scheduler", "serial",
          "--quiet", "--out", str(out), "--name", "grid"],
         cwd=tmp_path, capture_output=True, text=True, timeout=300)

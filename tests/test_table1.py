@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from valve_tools.reference import ALL_FIGURES
-from valve_tools.validate import (CRACK_ABS_TOLERANCE, DURATION_REL_TOLERANCE,
+from valve_tools.figures.reference import ALL_FIGURES
+from valve_tools.studies.validate import (CRACK_ABS_TOLERANCE, DURATION_REL_TOLERANCE,
                                   acceptance_failures, run_reference_cases)
 
 
@@ -62,10 +62,10 @@ def test_fmu_measurement_agrees_with_the_calibrations_exact_events(valve_fmu, ca
     there and leaves it within the same step; the peak-hold output x_max still shows the
     arrival (phase and x alone do not)."""
     from valve_model import load_calibration
-    from valve_tools.fmu_run import REFERENCE_CSV, simulate
-    from valve_tools.metrics import measure_opening
-    from valve_tools.reference import CASES
-    from valve_tools.validate import REFERENCE_INTERVAL
+    from valve_tools.running.fmu_run import REFERENCE_CSV, simulate
+    from valve_tools.figures.metrics import measure_opening
+    from valve_tools.figures.reference import CASES
+    from valve_tools.studies.validate import REFERENCE_INTERVAL
 
     traj = simulate(valve_fmu, str(REFERENCE_CSV), stop_time=0.8,
                     output_interval=REFERENCE_INTERVAL, start_values=CASES[case],

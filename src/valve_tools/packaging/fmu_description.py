@@ -13,7 +13,7 @@ only. This module adds what an FMI 2.0 importer expects and ``fmpy validate`` ch
 - a ``DefaultExperiment``.
 
 The FMU's binaries never read ``modelDescription.xml``, so completing it after pythonfmu's
-build is safe (``valve_tools.build`` does it). Variables are matched by name, so the order in
+build is safe (``valve_tools.packaging.build`` does it). Variables are matched by name, so the order in
 which the slave registers them does not matter.
 """
 

@@ -35,11 +35,11 @@ from valve_model import STANDARD_UPSTREAM_PRESSURE
 from valve_model.command import reference_history
 from valve_model.parameters import CALIBRATION_FILE, load_calibration
 
-from . import families, identify, lp_bound, objective, plausibility, uncertainty
-from .fmu_run import REFERENCE_CSV
-from .reference import TABLE_3, TABLE_3_WITHHELD
+from valve_tools.calibration import families, identify, lp_bound, objective, plausibility, uncertainty
+from valve_tools.running.fmu_run import REFERENCE_CSV
+from valve_tools.figures.reference import TABLE_3, TABLE_3_WITHHELD
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 EXAMPLE_CSV = REFERENCE_CSV
 RESULTS_MD = REPO / "docs" / "calibration-results.md"
 IMG = REPO / "docs" / "img"
@@ -324,7 +324,7 @@ def calibration_record(result):
     params = cand.params
     unknowns = families.unknowns(fit.family)
     return {
-        "about": "Identified by valve-calibrate (src/valve_tools/calibrate.py); see "
+        "about": "Identified by valve-calibrate (src/valve_tools/calibration/calibrate.py); see "
                  "docs/calibration.md and docs/calibration-results.md",
         "identified": {"m": params.m, "A_piston": params.A_piston, "A_stem": params.A_stem,
                        "A_piston1": params.A_piston1, "x_c": params.x_c},
@@ -370,7 +370,7 @@ def main(argv=None):
         history = reference_history(cal)
         write_command_csv(history, EXAMPLE_CSV, times=getattr(history, "times", None))
         return 0
-    from . import calibration_report
+    from valve_tools.reporting import calibration_report
     started = time.perf_counter()
     if args.generic_starts:
         result = run(args.workers, log, max_nfev=identify.MAX_NFEV, starts=GENERIC_STARTS)

@@ -1,4 +1,4 @@
-"""The layout of a built valve FMU (what ``valve_tools.build`` writes), for the tooling.
+"""The layout of a built valve FMU (what ``valve_tools.packaging.build`` writes), for the tooling.
 
 ::
 

@@ -5,12 +5,12 @@ and the documentation.
 
 1. stages the adapter (``fmu_src/poppet_valve.py``) and the model (``fmu_src/valve_model``,
    with ``reference_calibration.json``, without caches) as the package
-   ``valve_fmu_<digest>`` (``valve_tools.bundle``), and a slave module that imports the
+   ``valve_fmu_<digest>`` (``valve_tools.running.bundle``), and a slave module that imports the
    adapter's class from it;
 2. runs pythonfmu's builder on them, in a separate Python process: the builder imports the
    slave and leaves the staging folder on ``sys.path``;
-3. completes ``modelDescription.xml`` (``valve_tools.fmu_description``), compiles the native
-   front (``valve_tools.native``) for the FMU's GUID and makes it the Linux binary, with
+3. completes ``modelDescription.xml`` (``valve_tools.packaging.fmu_description``), compiles the native
+   front (``valve_tools.packaging.native``) for the FMU's GUID and makes it the Linux binary, with
    pythonfmu's binary beside it, and adds ``documentation/index.html``;
 4. checks the contents and, with ``validate``, runs ``fmpy validate``.
 
@@ -31,8 +31,9 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-from . import bundle, native
-from .fmu_description import complete_model_description
+from valve_tools.running import bundle
+from valve_tools.packaging import native
+from valve_tools.packaging.fmu_description import complete_model_description
 
 FMU_SRC = native.FMU_SRC
 SLAVE_SCRIPT = "poppet_valve.py"
@@ -167,7 +168,7 @@ def build_fmu(output_path="valve.fmu", validate=True, fmu_src=FMU_SRC) -> Path:
 
     With ``validate`` the result must pass ``fmpy.validation.validate_fmu``.
     """
-    from .fmu_documentation import render_documentation
+    from valve_tools.packaging.fmu_documentation import render_documentation
 
     output_path = Path(output_path).resolve()
     if output_path.suffix != ".fmu":
@@ -229,7 +230,7 @@ def main(argv=None):
         return 1
     print(path)
     if not args.no_cross_check:
-        from .cross_check import write_cross_check
+        from valve_tools.packaging.cross_check import write_cross_check
         folder = args.cross_check or path.parent / "cross-check"
         print(write_cross_check(path, folder))
     return 0

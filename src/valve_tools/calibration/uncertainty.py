@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from . import families, identify
+from valve_tools.calibration import families, identify
 
 N_BOOTSTRAP = 4000
 SEED = 20240808

@@ -9,8 +9,9 @@ from pathlib import Path
 
 from valve_model import CRACK_PRESSURE_GAUGE
 
-from . import calibration_plots, families, objective
-from .reference import TABLE_3, TABLE_3_WITHHELD
+from valve_tools.reporting import calibration_plots
+from valve_tools.calibration import families, objective
+from valve_tools.figures.reference import TABLE_3, TABLE_3_WITHHELD
 
 PLOTS = {"fig6": "calibration-fig6.png", "profiles": "calibration-profiles.png",
          "pareto": "calibration-pareto.png", "lp": "calibration-lp.png",
@@ -82,7 +83,7 @@ def write(result, record, path, img):
     fit = fits[chosen]
     unc = result["uncertainty"]
     lines = ["# Calibration results", "",
-             "Written by `valve-calibrate` (`src/valve_tools/calibrate.py`); method and "
+             "Written by `valve-calibrate` (`src/valve_tools/calibration/calibrate.py`); method and "
              "reasoning in [calibration.md](calibration.md). Figures come from the plain model "
              "(`valve_model`) with its exact event instants, the command-pressure history as a "
              f"function of time and the internal step h = {record['internal_step']:g} s.", "",
@@ -252,7 +253,7 @@ def write(result, record, path, img):
               f"Smallest rate at 15 mm for a no-oil opening of 0.024 s, for the chosen m = "
               f"{st['m']:.3g} kg, A_piston = {st['A_piston'] * 1e6:.0f} mm2 and a command "
               f"pressure at most the supply {st['p_supply'] * 1e-5:.3g} bar, against the "
-              "largest slope of the command pressure (`valve_tools.lp_bound`):", ""]
+              "largest slope of the command pressure (`valve_tools.calibration.lp_bound`):", ""]
     lines += _table(("largest slope (bar/s)", "smallest rate at 15 mm (m/s)", "at t1 (s)"), [
         ("no limit" if math.isinf(c) else f"{c:g}", "infeasible" if v is None else f"{v:.3f}",
          "-" if t1 is None else f"{t1:.4f}") for c, v, t1 in result["lp"]])

@@ -33,12 +33,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import bundle, validate
-from .fmu_run import simulate
-from .metrics import OIL_PHASE, FULLY_OPEN, measure_opening
-from .reference import ALL_FIGURES, CASES, TABLE_1, TABLE_2, TABLE_3, TABLE_4
+from valve_tools.running import bundle
+from valve_tools.studies import validate
+from valve_tools.running.fmu_run import simulate
+from valve_tools.figures.metrics import OIL_PHASE, FULLY_OPEN, measure_opening
+from valve_tools.figures.reference import ALL_FIGURES, CASES, TABLE_1, TABLE_2, TABLE_3, TABLE_4
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 TABLE_1_KEYS = tuple(fig.key for fig in TABLE_1)
 TABLE_2_KEYS = tuple(fig.key for fig in TABLE_2)
 TABLE_4_KEYS = tuple(fig.key for fig in TABLE_4)
@@ -409,7 +410,7 @@ def table3_study(fmu, curve, settings, params, log=_log):
 
 
 def _table3(doc, ctx):
-    from .reference import TABLE_3_ROWS
+    from valve_tools.figures.reference import TABLE_3_ROWS
     study, bundled = ctx["table3"], ctx["bundled"]
     predictions = bundled.get("predictions", {})
     doc.heading(2, "Table 3: the paper's parameter study")
@@ -510,7 +511,7 @@ def csv_deviation(times, pressures, curve):
 
 def metric_definitions():
     """The bullet list of definitions in ``metrics``' docstring, one string per figure."""
-    from . import metrics
+    from valve_tools.figures import metrics
     text = metrics.__doc__.split("The definitions:", 1)[-1]
     items, current = [], None
     for line in text.splitlines():
@@ -689,7 +690,7 @@ def build_report(fmu, output, command_csv=None, quick=False, log=_log):
     """Run everything and write the report folder; returns the data written to report.json."""
     from valve_model import CRACK_PRESSURE_GAUGE, SPECS
 
-    from . import plots
+    from valve_tools.reporting import plots
 
     settings = QUICK if quick else FULL
     output = Path(output)
@@ -706,7 +707,7 @@ def build_report(fmu, output, command_csv=None, quick=False, log=_log):
     if command_csv is None:
         command_csv = validate.DEFAULT_CSV
         if not Path(command_csv).is_file():
-            from .calibrate import write_command_csv
+            from valve_tools.calibration.calibrate import write_command_csv
             command_csv = output / "reference_command_pressure.csv"
             write_command_csv(curve, command_csv, times=getattr(curve, "times", None))
             csv_note = (f"`{validate.DEFAULT_CSV.relative_to(REPO)}` does not exist in the "
@@ -852,7 +853,7 @@ def compose(ctx):
     quick_flag = " --quick" if s.mode == "quick" else ""
     doc.code("python build_fmu.py --output valve.fmu\n"
              f"valve-report --fmu valve.fmu --output report/{quick_flag}"
-             "\n# or: python -m valve_tools.report --fmu valve.fmu --output report/")
+             "\n# or: python -m valve_tools.reporting.report --fmu valve.fmu --output report/")
     doc.para("`report.json` in this folder holds every number of the report with the "
              "settings that produced it.")
     return doc
@@ -1152,7 +1153,7 @@ def _assumptions(doc, ctx, params4, params2):
              f"a two-stage rise and the coupled chamber, see `docs/calibration.md`). The same "
              f"history drives every case, as in the paper (\"the variation of command "
              f"pressure with time ... remains same as that shown in Fig. 6\").")
-    doc.heading(3, "Definitions of the measured figures (`valve_tools/metrics.py`)")
+    doc.heading(3, "Definitions of the measured figures (`valve_tools/figures/metrics.py`)")
     doc.bullets(metric_definitions())
 
 
@@ -1187,7 +1188,7 @@ def _differences(doc, ctx, params4, params2):
         "**Table 2's 1.31 m/s and Table 4's 0.024 s.** Both share the air-phase motion up "
         "to 15 mm. Under Eq. (11) with c = 0 that motion is linear in the command history's "
         "increments, so the smallest rate at 15 mm for a 0.024 s no-oil opening is a linear "
-        "programme (`valve_tools.lp_bound`, `docs/calibration.md`): with the command "
+        "programme (`valve_tools.calibration.lp_bound`, `docs/calibration.md`): with the command "
         "pressure's slope limited to a few hundred bar/s it stays well above 1.31 m/s (a "
         "linear rise gives about 2 m/s); only short, steep segments after the passage at "
         "15 mm let both hold. The calibration weighs each figure by its printed digits"
@@ -1198,7 +1199,7 @@ def _differences(doc, ctx, params4, params2):
         f"of phase 2, 0.02 m/s would take {stroke2 * 1e-3 / 0.02:.2f} s, longer than the "
         f"whole published 2 mm opening; the ratio 0.08 / 0.02 = 4 is sqrt(16), the ratio of "
         f"quasi-steady rates under the same force. The calibration compares the velocity "
-        f"5 ms after the switch (`valve_tools.metrics.RATE_DELAY`), and so does Table 2 "
+        f"5 ms after the switch (`valve_tools.figures.metrics.RATE_DELAY`), and so does Table 2 "
         f"here (ours: 2 mm {_num(figures.get('rate_phase2_2mm'), '.4f')} m/s; its mean rate "
         f"{_num(figures.get('rate_phase2_mean_2mm'), '.4f')} m/s). Our 2 mm velocity in the "
         f"body of phase 2 ranges over "

@@ -4,10 +4,10 @@
 ``simulate_in_fresh_process`` runs it in a new Python process, which has imported nothing
 of the FMU before it is loaded, and reports where the FMU's modules were imported from
 (``module_origins``): the FMU's model and adapter live in a package named after its build
-(``valve_tools.bundle``), and the check is that they came from the FMU's ``resources/``.
+(``valve_tools.running.bundle``), and the check is that they came from the FMU's ``resources/``.
 
 Importing this module imports numpy only (fmpy inside the functions; never
-``valve_model`` or ``valve_tools.metrics`` before an FMU has been loaded), so that it can
+``valve_model`` or ``valve_tools.figures.metrics`` before an FMU has been loaded), so that it can
 serve the fresh process. ``FmuInstance`` drives one instance call by call.
 
 Inputs: ``p_command`` (and ``p_upstream``) is a number (held), a callable of t (sampled at
@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import bundle
+from valve_tools.running import bundle
 
-SRC_DIR = Path(__file__).resolve().parents[1]
+SRC_DIR = Path(__file__).resolve().parents[2]
 #: The reference command-pressure history written by valve-calibrate (absolute Pa).
 REFERENCE_CSV = SRC_DIR.parent / "examples" / "reference_command_pressure.csv"
 OUTPUTS = ("x", "v", "phase", "opening", "x_max")
@@ -225,7 +225,7 @@ def simulate(fmu_path, p_command, p_upstream=None, *, stop_time, output_interval
 
 def trajectory(result, table, params, source, extra=None):
     """A ``metrics.Trajectory`` from fmpy's result, the input table and the parameters."""
-    from .metrics import Trajectory  # only now: metrics imports valve_model
+    from valve_tools.figures.metrics import Trajectory  # only now: metrics imports valve_model
 
     times = np.asarray(result["time"], dtype=float)
     return Trajectory(time=times, x=np.asarray(result["x"], dtype=float),
@@ -417,7 +417,7 @@ def _fresh_main(request_json):
 
 _FRESH_SCRIPT = (
     "import sys; sys.path.insert(0, {src!r}); "
-    "from valve_tools.fmu_run import _fresh_main; _fresh_main(sys.stdin.read())"
+    "from valve_tools.running.fmu_run import _fresh_main; _fresh_main(sys.stdin.read())"
 )
 
 

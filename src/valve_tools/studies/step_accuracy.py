@@ -18,9 +18,9 @@ import sys
 import time
 from pathlib import Path
 
-from .reference import ALL_FIGURES, CASES
+from valve_tools.figures.reference import ALL_FIGURES, CASES
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 DOC = REPO / "docs" / "internal-step.md"
 PAPER_STEP = 5e-6
 STEPS = (1e-5, 2e-5, 5e-5, 1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2)
@@ -44,9 +44,9 @@ def figures_at(h, command_csv=None):
     run time (s)."""
     from valve_model import ValveParameters
 
-    from . import plain
-    from .fmu_run import REFERENCE_CSV, communication_grid, held_values, input_table
-    from .metrics import measure_opening
+    from valve_tools.running import plain
+    from valve_tools.running.fmu_run import REFERENCE_CSV, communication_grid, held_values, input_table
+    from valve_tools.figures.metrics import measure_opening
 
     table = input_table(str(command_csv or REFERENCE_CSV), 5e5, STOP_TIME, COMM_STEP)
     grid = communication_grid(STOP_TIME, COMM_STEP)
@@ -102,7 +102,7 @@ def markdown(result):
     chosen = chosen_step(result)
     lines = [
         "# The internal RK4 step", "",
-        "Written by `valve-step-study` (`src/valve_tools/step_accuracy.py`). Every figure of "
+        "Written by `valve-step-study` (`src/valve_tools/studies/step_accuracy.py`). Every figure of "
         "the paper's Tables 1, 2 and 4 (crack pressures, opening durations, opening rates; "
         "the four published cases) is measured on the plain model run as the FMU runs "
         f"(inputs held over {COMM_STEP:g} s communication steps, coarser than the steps "

@@ -15,7 +15,7 @@ from matplotlib.figure import Figure
 
 from valve_model import AIR_PHASE, FULLY_OPEN, OIL_PHASE
 
-from .metrics import RATE_DELAY
+from valve_tools.figures.metrics import RATE_DELAY
 
 DPI = 110
 PHASE_STYLE = {  # phase -> (label, shade colour)

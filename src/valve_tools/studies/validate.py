@@ -3,7 +3,7 @@
 ``valve-table1`` runs ``valve.fmu`` through fmpy, in a fresh process so that the FMU uses
 the model bundled in its ``resources/``, for the 4 mm and 2 mm orifices under the
 reference command-pressure history (``examples/reference_command_pressure.csv``), measures
-each opening (definitions in ``valve_tools.metrics``) and prints the figures beside the
+each opening (definitions in ``valve_tools.figures.metrics``) and prints the figures beside the
 paper's simulation and experiment.
 """
 
@@ -11,11 +11,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from .fmu_run import REFERENCE_CSV, simulate
-from .metrics import RATE_DELAY, measure_opening
-from .reference import ALL_FIGURES
+from valve_tools.running.fmu_run import REFERENCE_CSV, simulate
+from valve_tools.figures.metrics import RATE_DELAY, measure_opening
+from valve_tools.figures.reference import ALL_FIGURES
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 DEFAULT_CSV = REFERENCE_CSV
 ORIFICES = {"4mm": 4e-3, "2mm": 2e-3}
 #: Communication step of the reference runs: the poppet leaves the seat at a communication

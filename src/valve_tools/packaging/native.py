@@ -20,7 +20,7 @@ import sys
 import sysconfig
 from pathlib import Path
 
-FMU_SRC = Path(__file__).resolve().parents[2] / "fmu_src"
+FMU_SRC = Path(__file__).resolve().parents[3] / "fmu_src"
 FRONT_SOURCE = FMU_SRC / "native" / "valve_front.c"
 #: pythonfmu's binary in the FMU, renamed, beside the front that loads it.
 INNER_LIBRARY = "pythonfmu-export.so"

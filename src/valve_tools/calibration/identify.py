@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from . import families, objective
+from valve_tools.calibration import families, objective
 
 DIFF_STEP = 1e-4  # forward-difference step in the scaled unknowns
 #: Termination: a relative change of the cost below FTOL, or of the unknowns below XTOL

@@ -1,7 +1,7 @@
 """The FMU's own documentation (``documentation/index.html``), from its model description.
 
 Rendered by the build with Jinja2 (``templates/fmu_index.html.j2``): what a host needs,
-how to use the FMU, the status table (``valve_tools.fmi_statuses``) and every variable with
+how to use the FMU, the status table (``valve_tools.packaging.fmi_statuses``) and every variable with
 its unit, start value and bounds, as the completed ``modelDescription.xml`` states them.
 """
 
@@ -9,10 +9,10 @@ import xml.etree.ElementTree as ET
 
 from jinja2 import Environment, PackageLoader, StrictUndefined
 
-from . import native
-from .fmi_statuses import STATUS_TABLE
+from valve_tools.packaging import native
+from valve_tools.packaging.fmi_statuses import STATUS_TABLE
 
-_ENVIRONMENT = Environment(loader=PackageLoader("valve_tools", "templates"), autoescape=True,
+_ENVIRONMENT = Environment(loader=PackageLoader("valve_tools.packaging", "templates"), autoescape=True,
                            undefined=StrictUndefined, trim_blocks=True, lstrip_blocks=True)
 
 

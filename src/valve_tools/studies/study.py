@@ -3,7 +3,7 @@
 ``valve-study`` (``main``) and ``run_study`` vary FMU parameters (start values) and the
 constant upstream pressure ``p_upstream`` (an input) from the standard reference, run each
 case through the FMU under the reference command-pressure history, measure the opening
-with ``valve_tools.metrics.measure_opening`` and tabulate the opening duration, the crack
+with ``valve_tools.figures.metrics.measure_opening`` and tabulate the opening duration, the crack
 pressure, the rate at the end of phase 1 and the phase-2 rate, each also relative to the
 baseline (the standard reference itself, always run first). Outputs: CSV, Markdown and a
 tornado plot (PNG) of the one-at-a-time cases (``write_outputs``; a study with none, such
@@ -69,7 +69,7 @@ Each worker process loads the FMU once per FMU content (a cache keyed by its SHA
 a copy in the worker's local directory, extracted and instantiated once
 (``fmu_run.FmuInstance``), and ``fmi2Reset`` between cases; ``simulate_fmu`` gets the
 instance, its model description and the extracted folder. The FMU's model runs under a
-module name of its own build (``valve_tools.bundle``), so a process may have imported
+module name of its own build (``valve_tools.running.bundle``), so a process may have imported
 ``valve_model`` from the source tree or another FMU build; the loader still checks that the
 model came from the FMU's extraction and otherwise stops the study (``ProvenanceError``).
 Scripts that start a local cluster need the ``if __name__ == "__main__":`` guard (the
@@ -97,7 +97,7 @@ from typing import Optional
 
 import numpy as np
 
-from .fmu_run import (OUTPUTS, REFERENCE_CSV, FmuInstance, FmuRunError, input_table,
+from valve_tools.running.fmu_run import (OUTPUTS, REFERENCE_CSV, FmuInstance, FmuRunError, input_table,
                       module_origins, trajectory)
 
 DEFAULT_CSV = REFERENCE_CSV
@@ -399,7 +399,7 @@ class _LoadedFmu:
         from fmpy import simulate_fmu
         from fmpy.fmi1 import FMICallException
 
-        from .metrics import measure_opening  # after the FMU (it imports valve_model)
+        from valve_tools.figures.metrics import measure_opening  # after the FMU (it imports valve_model)
 
         inst = self.instance
         started = time.perf_counter()
@@ -763,7 +763,7 @@ def format_markdown(result, title="Parameter study", plot_note=None):
     for name, conventions in conventions_in(result).items():
         for convention in (c for c in CONVENTIONS[name] if c in conventions):
             lines.append(f"- {CONVENTIONS[name][convention]}")
-    lines += ["- figures (valve_tools.metrics): duration from leaving the seat to full stroke; "
+    lines += ["- figures (valve_tools.figures.metrics): duration from leaving the seat to full stroke; "
               "crack pressure = command pressure (gauge) at the crack instant; rate at the "
               "end of phase 1 = velocity on arrival at x_air; phase-2 rate = mean rate "
               "x_air -> x_stroke. Changes are relative to the baseline.",
@@ -1023,6 +1023,6 @@ def main(argv=None):
     return 1 if result.failures else 0
 
 
-if __name__ == "__main__":  # python -m valve_tools.study: run the importable module's main,
-    from valve_tools.study import main as _main  # so tasks pickle by reference, not __main__
+if __name__ == "__main__":  # python -m valve_tools.studies.study: run the importable module's main,
+    from valve_tools.studies.study import main as _main  # so tasks pickle by reference, not __main__
     sys.exit(_main())
