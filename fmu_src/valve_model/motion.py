@@ -440,6 +440,13 @@ class ValveModel:
         return snapshot[1:6] != (self.x, self.v, self.direction, self.x_max, len(self.events))
 
 
+    def _too_short(self, t, x, v, step, err, stable, shortest):
+        raise StepSizeError(
+            f"the step control cannot go on at t = {t!r} s (x = {x!r} m, v = {v!r} m/s): "
+            f"it would need a step of {step:.3g} s, below its floor {shortest:g} s (error "
+            f"estimate {err:.3g} times tolerance = {self.tolerance:g}; RK4's stable step "
+            f"{stable:.3g} s)")
+
     def _integrate(self, t_end, drive, held):
         """The event-exact RK4 loop under step control; True if it ended at rest under a
         constant force.
@@ -533,13 +540,16 @@ class ValveModel:
                 step = proposal if proposal < h else h
                 if c > 0.0:
                     # a step that starts a transient (after an event or a change of the
-                    # force): the companion's error on e' = -beta e is about
-                    # (h beta)^4 / 72 |e|, with e = |a| / beta the velocity it relaxes
+                    # force): on e' = -beta e the estimate is z^4 (1 + z/2) / 72 |e|,
+                    # z = h beta, with e = |a| / beta the velocity the transient relaxes
                     speed = max(abs(v), math.sqrt(abs(a0) / (c * inv_m)))
                     beta = two_c_inv_m * min(speed, top_speed)
                     if beta > 0.0 and a0 != 0.0:
-                        allowed = tol * max(abs(v), v_floor)
-                        first = SAFETY * (72.0 * allowed * beta / abs(a0)) ** 0.25 / beta
+                        q = 72.0 * tol * max(abs(v), v_floor) * beta / abs(a0)
+                        z = q ** 0.25
+                        for _ in range(3):  # z = (q / (1 + z/2))^(1/4), a contraction
+                            z = (q / (1.0 + 0.5 * z)) ** 0.25
+                        first = SAFETY * z / beta
                         if first < proposal:
                             proposal = first
 
@@ -558,6 +568,8 @@ class ValveModel:
             cut = remaining - step <= sliver  # the last step of the interval: ends on t_end
             if cut:
                 step = remaining
+            elif step < shortest:
+                self._too_short(t, x, v, step, math.nan, stable, shortest)
             rejected = False
             while True:
                 x1, v1, a1, err_x, err_v = rk4_embedded_step(accel, t, x, v, step, a0)
@@ -586,11 +598,7 @@ class ValveModel:
                 if retry >= step:  # within tolerance, but x moved against the motion
                     retry = 0.5 * step
                 if retry < shortest:
-                    raise StepSizeError(
-                        f"the step control cannot go on at t = {t!r} s (x = {x!r} m, v = "
-                        f"{v!r} m/s): it would need a step below {shortest:g} s (error "
-                        f"estimate {err:.3g} times tolerance = {tol:g}, stable step "
-                        f"{end_stable:.3g} s at the end)")
+                    self._too_short(t, x, v, retry, err, end_stable, shortest)
                 step, rejected, cut = retry, True, False
             counts[n] += 1
             factor = step_factor(err, rejected)
