@@ -628,3 +628,233 @@ def test_crack_pressure_of_the_reference_is_the_papers_18_32_bar():
     x_c = spring_precompression_for_crack(p.m, p.k, p.f, p.A_piston, p.A_poppet, p.g)
     assert x_c == pytest.approx(p.x_c, rel=1e-12)
 
+
+
+# =====================================================================================
+# 8. The step control: error estimate, stability bound, tolerance, floor
+# =====================================================================================
+
+def _tableau_conditions(weights, nodes, coupling):
+    """The eight order conditions up to order 4 (sum minus its target) of a tableau."""
+    from fractions import Fraction as F
+    b = [F(w).limit_denominator(1000) for w in weights]
+    c = [F(n).limit_denominator(1000) for n in nodes]
+    a = [[F(v).limit_denominator(1000) for v in row] for row in coupling]
+
+    def a_dot(vector):
+        return [sum(a[i][j] * vector[j] for j in range(len(a[i]))) for i in range(len(a))]
+
+    ac = a_dot(c)
+    dot = lambda u, w: sum(x * y for x, y in zip(u, w))  # noqa: E731
+    return {
+        "1": dot(b, [1] * len(b)) - 1, "2": dot(b, c) - F(1, 2),
+        "3a": dot(b, [x * x for x in c]) - F(1, 3), "3b": dot(b, ac) - F(1, 6),
+        "4a": dot(b, [x ** 3 for x in c]) - F(1, 4),
+        "4b": dot(b, [x * y for x, y in zip(c, ac)]) - F(1, 8),
+        "4c": dot(b, a_dot([x * x for x in c])) - F(1, 12), "4d": dot(b, a_dot(ac)) - F(1, 24),
+    }
+
+
+def test_the_companion_is_third_order_and_rk4_fourth():
+    from valve_model.integrator import COUPLING, EMBEDDED_WEIGHTS, NODES, WEIGHTS
+    # five stages: K5 = a(t0 + h, x1, v1) at the RK4 result (FSAL)
+    nodes, coupling = NODES + (1.0,), COUPLING + (WEIGHTS,)
+    rk4 = _tableau_conditions(WEIGHTS + (0.0,), nodes, coupling)
+    assert all(value == 0 for value in rk4.values()), rk4
+    companion = _tableau_conditions(EMBEDDED_WEIGHTS, nodes, coupling)
+    assert all(companion[k] == 0 for k in ("1", "2", "3a", "3b", "4a", "4b")), companion
+    assert companion["4c"] != 0 and companion["4d"] != 0  # third order, not fourth
+
+
+def test_the_error_estimate_is_rk4_minus_the_companion_and_of_order_four():
+    from valve_model.integrator import EMBEDDED_WEIGHTS, WEIGHTS, rk4_embedded_step
+    m, k, c = 10.0, 77_000.0, 2.8e6
+
+    def accel(t, x, v):  # Eq. (14) with a time-varying F(t)
+        return (9000.0 + 4000.0 * math.sin(40.0 * t) - k * x - c * v * abs(v)) / m
+
+    t0, x0, v0 = 0.0731, 0.0152, 0.041
+    estimates = []
+    for h in (2e-6, 1e-6, 5e-7):
+        x1, v1, k5v, err_x, err_v = rk4_embedded_step(accel, t0, x0, v0, h, accel(t0, x0, v0))
+        assert (x1, v1) == rk4_step(accel, t0, x0, v0, h)  # the propagated solution: RK4
+        assert k5v == accel(t0 + h, x1, v1)  # the FSAL stage
+        # the companion by hand from the stages of Eqs. (17)-(30)
+        k1 = (v0, accel(t0, x0, v0))
+        k2 = (v0 + k1[1] * h / 2, accel(t0 + h / 2, x0 + k1[0] * h / 2, v0 + k1[1] * h / 2))
+        k3 = (v0 + k2[1] * h / 2, accel(t0 + h / 2, x0 + k2[0] * h / 2, v0 + k2[1] * h / 2))
+        k4 = (v0 + k3[1] * h, accel(t0 + h, x0 + k3[0] * h, v0 + k3[1] * h))
+        stages = (k1, k2, k3, k4, (v1, k5v))
+        for i, (start, ours, err) in enumerate(((x0, x1, err_x), (v0, v1, err_v))):
+            rk4_by_hand = start + h * sum(w * s[i] for w, s in zip(WEIGHTS, stages))
+            companion = start + h * sum(w * s[i] for w, s in zip(EMBEDDED_WEIGHTS, stages))
+            assert ours == pytest.approx(rk4_by_hand, rel=1e-14)
+            # (the by-hand difference of two sums cancels: equal to a few ulps of them)
+            assert err == pytest.approx(rk4_by_hand - companion, rel=1e-9,
+                                        abs=8 * math.ulp(ours))
+        estimates.append(abs(err_v))
+    orders = [math.log2(a / b) for a, b in zip(estimates, estimates[1:])]
+    assert all(3.8 < order < 4.2 for order in orders), orders
+
+
+def test_rk4s_stability_limits():
+    from valve_model.integrator import RK4_DISC_LIMIT, RK4_REAL_LIMIT
+
+    def amplification(z):
+        return abs(1 + z + z * z / 2 + z ** 3 / 6 + z ** 4 / 24)
+
+    assert amplification(-RK4_REAL_LIMIT) == pytest.approx(1.0, abs=1e-12)
+    assert amplification(-RK4_REAL_LIMIT * (1 - 1e-6)) < 1.0 < amplification(
+        -RK4_REAL_LIMIT * (1 + 1e-6))
+    # within RK4_DISC_LIMIT every direction of the left half-plane is stable, and near the
+    # nearest boundary point (about 122.7 degrees) just beyond it is not
+    import cmath
+    worst = 0.0
+    for i in range(0, 901):
+        angle = math.pi / 2 + i * (math.pi / 2) / 900
+        for j in range(1, 41):
+            worst = max(worst, amplification(RK4_DISC_LIMIT * (1 - 1e-9) * j / 40
+                                             * cmath.exp(1j * angle)))
+    assert worst <= 1.0
+    assert max(amplification(RK4_DISC_LIMIT * (1 + 1e-6)
+                             * cmath.exp(1j * math.radians(122.0 + i / 100)))
+               for i in range(150)) > 1.0  # just beyond it, unstable
+
+
+def test_the_step_size_rule():
+    from valve_model.integrator import GROWTH_MAX, SAFETY, SHRINK_MIN, step_factor
+    assert step_factor(1.0) == SAFETY and step_factor(0.0) == GROWTH_MAX
+    assert step_factor(1e-12) == GROWTH_MAX and step_factor(1e12) == SHRINK_MIN
+    assert step_factor(16.0) == pytest.approx(SAFETY / 2.0)  # err^(-1/4)
+    assert step_factor(1e-3, rejected=True) == 1.0  # no growth right after a rejection
+    assert step_factor(math.nan) == SHRINK_MIN
+
+
+def _attempts(monkeypatch):
+    """Record every RK4 step the model attempts: (t0, x0, v0, h, x1, v1)."""
+    from valve_model import motion
+    calls = []
+    original = motion.rk4_embedded_step
+
+    def recording(accel, t0, x0, v0, h, k1v):
+        out = original(accel, t0, x0, v0, h, k1v)
+        calls.append((t0, x0, v0, h, out[0], out[1]))
+        return out
+    monkeypatch.setattr(motion, "rk4_embedded_step", recording)
+    return calls
+
+
+@pytest.mark.parametrize("tolerance", [1e-2, 1e-6])
+def test_every_accepted_oil_phase_step_is_within_rk4s_stability_bound_at_both_ends(
+        monkeypatch, tolerance):
+    from valve_model.integrator import RK4_REAL_LIMIT
+    p = reference().with_changes(x_air=0.0, d_orifice=2e-3, h=1e-2, tolerance=tolerance)
+    calls = _attempts(monkeypatch)
+    model = ValveModel(p)
+    t, rise = 0.0, reference_rise()
+    for i in range(1, 101):  # held inputs over 10 ms, as the issue's run
+        model.advance(i * 1e-2, rise((i - 1) * 1e-2), P_UP)
+    assert names(model) == ["left_seat", "full_stroke"]
+    # an attempt was accepted if a later one starts where it ended (steps that end on an
+    # event are left out: the event moves the state)
+    starts = {(t0, x0, v0) for t0, x0, v0, _, _, _ in calls}
+    accepted = [c for c in calls if (c[0] + c[3], c[4], c[5]) in starts]
+    assert len(accepted) > 0.9 * sum(model.step_counts)
+    bound = RK4_REAL_LIMIT * p.m / (2.0 * p.c_oil)
+    for t0, x0, v0, h, x1, v1 in accepted:
+        assert h * abs(v0) <= bound * (1 + 1e-12) and h * abs(v1) <= bound * (1 + 1e-12)
+    # and the steps come close to the bound: the oil phase is stability-limited
+    assert max(h * abs(v1) for _, _, _, h, _, v1 in accepted) > 0.9 * bound
+
+
+@pytest.mark.parametrize("h", [5e-3, 1e-2])
+def test_a_break_away_inside_the_liquid_stays_stable_at_any_h(h):
+    """The issue's run: fully filled, 4 mm, h up to its maximum, inputs held over 10 ms."""
+    rise = reference_rise()
+    runs = {}
+    for step in (h, 5e-6):
+        model, speeds = ValveModel(reference().with_changes(x_air=0.0, h=step)), []
+        for i in range(1, 101):
+            model.advance(i * 1e-2, rise((i - 1) * 1e-2), P_UP)
+            assert 0.0 <= model.x <= model.params.x_stroke
+            speeds.append(model.v)
+        runs[step] = (model, speeds)
+    model, speeds = runs[h]
+    ref_model, ref_speeds = runs[5e-6]
+    assert names(model) == names(ref_model) == ["left_seat", "full_stroke"]  # one opening
+    peak = max(abs(v) for v in ref_speeds)
+    assert max(abs(a - b) for a, b in zip(speeds, ref_speeds)) <= 0.01 * peak
+
+
+def test_a_fully_filled_chamber_has_no_oil_switch_and_no_second_crack():
+    """The issue's other run: fully filled, 2 mm, the reference history (a function of
+    time, as the FMU applies it) over fmpy's 1.6 ms output interval for 1.5 s."""
+    p = reference().with_changes(x_air=0.0, d_orifice=2e-3)
+    rise = reference_rise()
+    model = ValveModel(p)
+    for i in range(1, 938):
+        model.advance(i * 1.6e-3, rise, P_UP)
+        assert 0.0 <= model.x <= p.x_stroke
+        assert model.layer == 1  # the liquid is at the orifice from the seat on
+    assert names(model) == ["left_seat", "full_stroke"] and model.openings == 1
+    fine = ValveModel(p, tolerance=1e-9)
+    fine.advance(1.5, rise, P_UP)
+    assert model.last_opening == pytest.approx(fine.last_opening, rel=1e-6)
+
+
+def test_a_step_below_the_floor_fails_and_keeps_the_state(monkeypatch):
+    from valve_model import StepSizeError, motion
+    monkeypatch.setattr(motion, "MIN_STEP", 1e-4)  # the 2 mm oil phase needs about 2e-5 s
+    model = ValveModel(reference().with_changes(d_orifice=2e-3))
+    model.advance(0.03, reference_rise(), P_UP)  # the air phase takes longer steps
+    before = model.get_state()
+    with pytest.raises(StepSizeError, match=r"would need a step of .* below its floor 0.0001 s"):
+        model.advance(0.2, reference_rise(), P_UP)
+    assert model.get_state() == before
+
+
+def test_the_tolerance_given_overrides_the_parameter_and_is_checked():
+    p = reference().with_changes(tolerance=1e-8)
+    assert ValveModel(p).tolerance == 1e-8
+    model = ValveModel(p, tolerance=1e-3)
+    assert model.tolerance == 1e-3
+    model.retune(p.with_changes(d_orifice=3e-3))
+    assert model.tolerance == 1e-3  # kept across a retune
+    for bad in (0.5, 0.0, math.nan, "x"):
+        with pytest.raises(ValueError, match="tolerance"):
+            ValveModel(p, tolerance=bad)
+    for bad in (0.5, 1e-13):
+        with pytest.raises(ValueError, match="tolerance"):
+            p.with_changes(tolerance=bad)
+
+
+def test_the_fsal_stage_carried_between_calls_changes_no_bit():
+    rise = reference_rise()
+    carried, fresh = ValveModel(), ValveModel()
+    for i in range(1, 400):
+        t0 = (i - 1) * 1e-3
+        carried.advance(t0 + 1e-3, rise(t0), P_UP)
+        fresh._fsal = None  # K1 computed again at the start of the call
+        fresh.advance(t0 + 1e-3, rise(t0), P_UP)
+        assert carried.get_state() == fresh.get_state()
+    assert carried.phase == FULLY_OPEN
+
+
+def test_tighter_tolerances_give_smaller_errors():
+    """The undamped air phase against its closed form, at h = its maximum: the error
+    follows the tolerance."""
+    errors = []
+    for tolerance in (1e-3, 1e-5, 1e-7, 1e-9):
+        p = reference().with_changes(x_air=1.0, h=1e-2, tolerance=tolerance)
+        force = net_force(p, P_OPEN)
+        w = math.sqrt(p.k / p.m)
+        model = ValveModel(p)
+        worst = 0.0
+        for i in range(1, 41):
+            t = 0.0231 * i / 40
+            model.advance(t, P_OPEN, P_UP)
+            worst = max(worst, abs(model.x - force / p.k * (1.0 - math.cos(w * t))))
+        errors.append(worst / p.x_stroke)
+    assert all(a > b for a, b in zip(errors, errors[1:])), errors
+    for tolerance, error in zip((1e-3, 1e-5, 1e-7, 1e-9), errors):
+        assert error <= tolerance, (tolerance, error)

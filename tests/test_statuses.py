@@ -112,6 +112,113 @@ def test_a_percent_sign_reaches_the_logger_as_it_was_written(valve_fmu):
         assert "(value '100% sure %s %n' refused)" in errors(fmu)[-1]
 
 
+# --- the step control's tolerance and its floor ------------------------------------------
+STATUSES = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL"]
+
+
+def _status(call, *args):
+    """The status a call returned, warnings included (fmpy raises above fmi2Warning)."""
+    from fmpy.fmi1 import FMICallException
+    try:
+        return STATUSES[call(*args)]
+    except FMICallException as exc:
+        return STATUSES[exc.status]
+
+
+def _start(fmu, host_tolerance, **parameters):
+    """fmi2SetupExperiment with ``host_tolerance`` (None: not defined), the parameters, a
+    held opening command, initialization: the statuses of setup and of the rest."""
+    setup = _status(fmu.slave.setupExperiment, host_tolerance, 0.0, None)
+    rest = [fmu.set(**parameters, p_command=HIGH_COMMAND),
+            _status(fmu.slave.enterInitializationMode),
+            _status(fmu.slave.exitInitializationMode)]
+    return setup, max(rest, key=STATUSES.index)
+
+
+def _opening(fmu, steps=60, step=5e-3):
+    out = []
+    for k in range(steps):
+        assert fmu.do_step(k * step, step) == "OK"
+        out.append(fmu.get("x", "v"))
+    return out
+
+
+def _plain_opening(steps=60, step=5e-3, **parameters):
+    from valve_model import ValveModel
+    model, out = ValveModel(REFERENCE.with_changes(**parameters)), []
+    for k in range(steps):
+        model.advance(k * step + step, HIGH_COMMAND, 5e5)  # the end time as the FMU computes it
+        out.append((model.x, model.v))
+    return out
+
+
+@pytest.mark.parametrize("tolerance", [math.nan, math.inf, 0.0, -1e-6])
+def test_a_tolerance_that_is_not_finite_and_positive_is_an_error_at_setup(valve_fmu,
+                                                                        tolerance):
+    with FmuInstance(valve_fmu) as fmu:
+        assert _status(fmu.slave.setupExperiment, tolerance, 0.0, None) == "ERROR"
+        assert (f"fmi2SetupExperiment: tolerance = {tolerance!r} is not a finite positive "
+                f"number" in errors(fmu)[-1])
+        assert in_error_state(fmu) and recovers_by_reset(fmu)
+
+
+@pytest.mark.parametrize("given, used", [(1e-15, 1e-12), (0.5, 1e-2)])
+def test_a_tolerance_outside_the_supported_range_is_clamped_with_a_warning(valve_fmu, given,
+                                                                          used):
+    with FmuInstance(valve_fmu) as fmu:
+        assert _start(fmu, given) == ("WARNING", "OK")
+        warning = errors(fmu, "WARNING")[-1]
+        assert f"tolerance = {given!r} is outside what the step control supports" in warning
+        assert f"{used!r} is used" in warning
+        assert _opening(fmu, 12) == _plain_opening(12, tolerance=used)  # bit for bit
+
+
+def test_the_hosts_tolerance_replaces_the_parameter(valve_fmu):
+    with FmuInstance(valve_fmu) as fmu:
+        assert _start(fmu, 1e-3) == ("OK", "OK")  # the parameter at its default: no warning
+        assert _opening(fmu) == _plain_opening(tolerance=1e-3)
+        assert fmu.reset() == "OK"
+        assert _start(fmu, 1e-3, tolerance=1e-8) == ("OK", "WARNING")  # set, but overridden
+        assert ("the parameter tolerance = 1e-08 is not used: the host's tolerance 0.001"
+                in errors(fmu, "WARNING")[-1])
+        assert _opening(fmu) == _plain_opening(tolerance=1e-3)
+        assert fmu.reset() == "OK"
+        assert _start(fmu, None, tolerance=1e-8) == ("OK", "OK")  # no host tolerance
+        assert _opening(fmu) == _plain_opening(tolerance=1e-8)
+        assert _plain_opening(tolerance=1e-8) != _plain_opening(tolerance=1e-3)
+
+
+def test_the_hosts_tolerance_is_part_of_the_fmu_state(valve_fmu):
+    with FmuInstance(valve_fmu) as fmu, FmuInstance(valve_fmu, "other") as other:
+        assert _start(fmu, 1e-3) == ("OK", "OK")
+        _opening(fmu, 4)
+        saved = serialized(fmu)
+        assert json.loads(saved[bundle.STATE_HEADER_SIZE:])["tolerance"] == 1e-3
+        assert _start(other, None) == ("OK", "OK")  # the parameter's default
+        assert other.set_state(other.deserialize(saved)) == "OK"
+        expected = _plain_opening(12, tolerance=1e-3)[4:]
+        assert [other.do_step(k * 5e-3, 5e-3) == "OK" and other.get("x", "v")
+                for k in range(4, 12)] == expected
+
+
+def test_a_step_the_step_control_cannot_complete_is_an_error(valve_fmu, monkeypatch):
+    with FmuInstance(valve_fmu) as fmu:
+        motion = sys.modules[fmu.package + ".valve_model.motion"]  # the FMU's own copy
+        monkeypatch.setattr(motion, "MIN_STEP", 1e-3)  # the oil phase needs ~1e-4 s
+        assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
+        t, step = 0.0, 5e-3
+        model_state = lambda: json.loads(serialized(fmu)[bundle.STATE_HEADER_SIZE:])["model"]  # noqa: E731
+        before = model_state()
+        while fmu.do_step(t, step) == "OK":
+            before = model_state()
+            t += step
+            assert t < 0.1, "the oil phase was reached without an error"
+        assert "the step control cannot go on at t = " in errors(fmu)[-1]
+        assert "below its floor 0.001 s" in errors(fmu)[-1]
+        assert model_state() == before  # the state as it was before the step
+        assert in_error_state(fmu)
+
+
 # --- inputs and steps ---------------------------------------------------------------------
 @pytest.mark.parametrize("bad", [math.nan, -1.0, math.inf, 2e9])
 def test_a_bad_input_is_discarded_at_set_real_and_the_step_refused(valve_fmu, bad):

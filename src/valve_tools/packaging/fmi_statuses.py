@@ -45,6 +45,14 @@ STATUS_TABLE = (
     Row("an input that is not a finite number within its [min, max]", "fmi2SetReal",
         "fmi2Discard", "the value is not taken; the instance goes on, and its next "
         "fmi2DoStep is refused until a valid value is set"),
+    Row("a tolerance that is not a finite positive number", "fmi2SetupExperiment",
+        "fmi2Error", f"the tolerance is not taken; {ERROR_STATE}"),
+    Row("a tolerance outside what the step control supports ([1e-12, 0.01])",
+        "fmi2SetupExperiment", "fmi2Warning", "the nearest supported value is used; the "
+        "message names both"),
+    Row("a step the step control cannot complete (it would need an internal step below "
+        "1e-12 s)", "fmi2DoStep", "fmi2Error", f"the state is as before the step; "
+        f"{ERROR_STATE}"),
     Row("a step while an input's last value was refused", "fmi2DoStep", "fmi2Error",
         f"nothing is computed; {ERROR_STATE}"),
     Row("a step from a time that is not the FMU's time (relative 1e-9)", "fmi2DoStep",
