@@ -348,18 +348,20 @@ class PoppetValve(Fmi2Slave):
         model, inputs = self._model, self._inputs
         if model is None or self._error is not None or self._refused:
             return self._refuse_step(self._why_no_step(current_time))
-        if abs(current_time - model.t) > TIME_TOLERANCE * max(1.0, abs(model.t)):
+        now = model.t
+        if current_time != now and (abs(current_time - now)
+                                    > TIME_TOLERANCE * max(1.0, abs(now))):
             return self._refuse_step(f"doStep from t = {current_time!r} s, but the FMU is at "
-                                     f"t = {model.t!r} s (use fmi2SetFMUstate to go back)")
-        p_command = inputs["p_command"] if self._command_set else _REFERENCE_COMMAND
+                                     f"t = {now!r} s (use fmi2SetFMUstate to go back)")
         p_upstream = inputs["p_upstream"]
+        p_command = inputs["p_command"] if self._command_set else _REFERENCE_COMMAND
         n_events, steady = len(model.events), model.rests_under(p_command, p_upstream)
         try:  # at rest under unchanged inputs this costs no integration (ValveModel.advance)
             moved = model.advance(current_time + step_size, p_command, p_upstream)
         except Exception as exc:  # the model state is unchanged (ValveModel.advance)
             return self._refuse_step(f"doStep from t = {current_time!r} s over {step_size!r} s "
                                      f"refused: {exc}")
-        held = (p_command(model.t) if callable(p_command) else p_command, p_upstream)
+        held = (p_command if self._command_set else p_command(model.t), p_upstream)
         if moved or held != self._held:  # the outputs change: computed again when read
             self._held, self._readout = held, None
         if moved:

@@ -848,13 +848,45 @@ def test_tighter_tolerances_give_smaller_errors():
         p = reference().with_changes(x_air=1.0, h=1e-2, tolerance=tolerance)
         force = net_force(p, P_OPEN)
         w = math.sqrt(p.k / p.m)
+        t_full = math.acos(1.0 - p.k * p.x_stroke / force) / w
         model = ValveModel(p)
         worst = 0.0
-        for i in range(1, 41):
-            t = 0.0231 * i / 40
+        for i in (13, 26, 39):  # up to the collar, long intervals: the tolerance decides
+            t = t_full * i / 40
             model.advance(t, P_OPEN, P_UP)
             worst = max(worst, abs(model.x - force / p.k * (1.0 - math.cos(w * t))))
         errors.append(worst / p.x_stroke)
     assert all(a > b for a, b in zip(errors, errors[1:])), errors
     for tolerance, error in zip((1e-3, 1e-5, 1e-7, 1e-9), errors):
         assert error <= tolerance, (tolerance, error)
+
+
+def test_the_one_step_shortcut_is_the_loop_to_the_bit(monkeypatch):
+    """``ValveModel._continue`` (one step in motion under the same held pressures) must give
+    what ``_integrate``'s loop gives, bit for bit: an oscillating held command, steps from
+    1 us to 0.2 ms, through openings, the oil, seatings."""
+    used = []
+    original = ValveModel._continue
+
+    def counting(self, t_end, carry):
+        out = original(self, t_end, carry)
+        used.append(out is not None)
+        return out
+
+    runs = []
+    for shortcut in (counting, lambda self, t_end, carry: None):
+        monkeypatch.setattr(ValveModel, "_continue", shortcut)
+        model = ValveModel(reference().with_changes(x_air=5e-3, d_orifice=2e-3))
+        states, t = [], 0.0
+        for i in range(6000):
+            step = 1e-6 * (1 + (i * 7919) % 200)
+            command = 19.3e5 + 2e5 * math.sin(2 * math.pi * 5.0 * t)
+            if i % 3:  # the same held value for a few steps, as a slower master's would be
+                command = 19.3e5 + 2e5 * math.sin(2 * math.pi * 5.0 * (t - t % 6e-4))
+            model.advance(t + step, command, P_UP)
+            t += step
+            states.append(model.get_state())
+        runs.append((states, list(model.step_counts)))
+    assert runs[0] == runs[1]
+    assert sum(used) > 300  # the shortcut did the work where it could
+    assert {"left_seat", "oil_reached", "seated"} <= set(names(model))

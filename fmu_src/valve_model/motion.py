@@ -40,11 +40,12 @@ Standard library only: this module is bundled into the FMU.
 
 import math
 
-from .integrator import (RK4_DISC_LIMIT, RK4_REAL_LIMIT, SAFETY, find_root,
-                         rk4_embedded_step, rk4_step, step_factor)
+from .integrator import (RK4_DISC_LIMIT, RK4_REAL_LIMIT, SAFETY, find_root, rk4_embedded_step,
+                         rk4_step, step_factor)
 from .parameters import INPUT_SPECS, KV_PER_AREA, KV_PER_CV, TOLERANCE_RANGE, ValveParameters
 
 SEATED, AIR_PHASE, OIL_PHASE, FULLY_OPEN = 0, 1, 2, 3
+_INF = math.inf
 PHASE_NAMES = {SEATED: "seated", AIR_PHASE: "air-controlled", OIL_PHASE: "oil-controlled",
                FULLY_OPEN: "fully open"}
 
@@ -119,6 +120,29 @@ def _acceleration(drive, force, k, c, friction, suction, inv_m):
         def accel(tt, xx, vv):
             return (force - k * xx - c * vv * abs(vv) - friction) * inv_m
     return accel
+
+
+def _stable_step(c, speed, two_c_inv_m, top_speed, two_omega, omega_step):
+    """Longest step (s) for which RK4 is stable at ``speed`` (m/s): h beta within
+    RK4_REAL_LIMIT where the Jacobian's eigenvalues are real, beta = 2 c |v| / m (at most
+    the cavitation bound's speed ``top_speed``) >= 2 omega, else h omega within
+    RK4_DISC_LIMIT (``omega_step``); see ``ValveModel._integrate``."""
+    if c > 0.0:
+        beta = two_c_inv_m * (speed if speed < top_speed else top_speed)
+        if beta >= two_omega and beta > 0.0:
+            return RK4_REAL_LIMIT / beta
+    return omega_step
+
+
+def _error(x, x1, speed, speed1, err_x, err_v, tol, x_floor, v_floor):
+    """A step's error estimate over the error allowed, tolerance max(|x|, x_floor) in x and
+    tolerance max(|v|, v_floor) in v at either end (x >= 0; ``speed`` = |v| in motion):
+    <= 1 within the tolerance, NaN if the step blew up."""
+    scale = x1 if x1 > x else x
+    err = abs(err_x) / (tol * (scale if scale > x_floor else x_floor))
+    scale = speed if speed > speed1 else speed1
+    err_v = abs(err_v) / (tol * (scale if scale > v_floor else v_floor))
+    return err if err_v <= err else err_v  # the larger, and NaN if either is
 
 
 class StepSizeError(ArithmeticError):
@@ -225,17 +249,20 @@ class ValveModel:
     def _configure(self, params):
         """What the loop needs from the parameters, computed once per parameter set."""
         self.params = p = params
-        self._constants = (p.k, p.f, 1.0 / p.m, p.h, p.x_stroke)
-        omega = math.sqrt(p.k / p.m)
-        self._control = (self.tolerance, p.x_floor, p.v_floor, 2.0 * omega,
-                         RK4_DISC_LIMIT / omega if omega > 0.0 else math.inf)
         layers = p.layers  # Eq. (8) for each liquid layer
         self._boundaries = tuple(x for x, _ in layers)
         self._dampings = tuple(c for _, c in layers)
         self._cavitation = p.cavitation_force
+        omega = math.sqrt(p.k / p.m)
+        self._loop = (p.k, p.f, 1.0 / p.m, p.h, p.x_stroke, self._boundaries, self._dampings,
+                      self._cavitation)
+        self._control = (p.h, self.tolerance, p.x_floor, p.v_floor, 2.0 * omega,
+                         RK4_DISC_LIMIT / omega if omega > 0.0 else math.inf)
         self._held, self._held_force = None, 0.0  # last held (p_command, p_upstream), F(t)
         self._rests_under = None  # held (p_command, p_upstream) under which it rests
-        self._fsal = None  # (held pressures, t, x, v, a): K1 of the next step, if known
+        #: (held pressures, t, x, v, K1v, set-up): where the last call ended in motion under
+        #: held pressures, with the next step's K1 (FSAL) and the loop's set-up there
+        self._fsal = None
 
     def retune(self, params):
         """Go on from the present state with other parameters (an actuated orifice, a new
@@ -377,12 +404,13 @@ class ValveModel:
         out.update(forces)
         return out
 
-    def _break_away(self, net):
-        """Direction the poppet starts to move in, at rest with net force ``net`` (0: stays)."""
+    def _break_away(self, net, x):
+        """Direction the poppet starts to move in, at rest at x with net force ``net`` (0:
+        stays)."""
         f = self.params.f
-        if net > f and self.x < self.params.x_stroke:
+        if net > f and x < self.params.x_stroke:
             return 1
-        if net < -f and self.x > 0.0:
+        if net < -f and x > 0.0:
             return -1
         return 0
 
@@ -398,47 +426,85 @@ class ValveModel:
         A poppet found at rest under held pressures stays at rest while they stay the
         same: the next call with the same numbers only moves the time, at no cost.
         """
-        if (p_command, p_upstream) == self._rests_under and self.t <= t_end < math.inf:
+        pressures, now = (p_command, p_upstream), self.t
+        carry = self._fsal
+        if carry is not None and pressures == self._held and t_end.__class__ is float:
+            moved = self._continue(t_end, carry)  # the common case: one step, nothing else
+            if moved is not None:
+                return moved
+        if pressures == self._rests_under and now <= t_end < _INF:
             self.t = t_end
             return False
         t_end = float(t_end)
-        if not math.isfinite(t_end) or t_end < self.t - 1e-12 * max(1.0, abs(self.t)):
+        if not (now <= t_end < _INF  # False for NaN
+                or now - 1e-12 * max(1.0, abs(now)) <= t_end < _INF):
             raise ValueError(f"t_end = {t_end!r} s must be finite and not before the current "
-                             f"time {self.t!r} s")
-        held = not (callable(p_command) or callable(p_upstream))
-        if held:
-            if (p_command, p_upstream) != self._held:  # checked and F(t) computed once
-                force = self.driving_force(INPUT_SPECS["p_command"].check(p_command),
-                                           INPUT_SPECS["p_upstream"].check(p_upstream))
-                self._held, self._held_force = (p_command, p_upstream), force
-            force = self._held_force
-            drive = lambda t: force  # noqa: E731
+                             f"time {now!r} s")
+        if pressures == self._held:  # the numbers of the last held call: checked, F known
+            held, drive = True, self._held_drive
+        elif not (callable(p_command) or callable(p_upstream)):
+            force = self.driving_force(INPUT_SPECS["p_command"].check(p_command),
+                                       INPUT_SPECS["p_upstream"].check(p_upstream))
+            self._held, self._held_force, self._fsal = pressures, force, None
+            held, drive = True, lambda t: force  # noqa: E731
+            self._held_drive = drive
         else:
+            held = False
             pc = _as_function(p_command, INPUT_SPECS["p_command"])
             pu = _as_function(p_upstream, INPUT_SPECS["p_upstream"])
             for when in (self.t, t_end):  # a history may be bad at either end
                 pc(when), pu(when)
             driving_force = self.driving_force
             drive = lambda t: driving_force(pc(t), pu(t))  # noqa: E731
-        # Events are only ever appended, so their count is enough to roll them back.
-        snapshot = (self.t, self.x, self.v, self.direction, self.x_max, len(self.events),
-                    self.step)
+        # ``_integrate`` changes the state only at its end; before, it only appends events,
+        # so their count is enough to roll back.
+        n_events = len(self.events)
         self._rests_under = None
         try:
-            rested = self._integrate(t_end, drive, held)
+            return self._integrate(t_end, drive, held)
         except BaseException:
-            (self.t, self.x, self.v, self.direction, self.x_max, n_events,
-             self.step) = snapshot
             self._fsal = None
             if len(self.events) != n_events:
                 del self.events[n_events:]
                 self._account_from_events()
             raise
-        self.t = t_end  # no drift: the end time is the requested one
-        if rested:
-            self._rests_under = self._held
-        return snapshot[1:6] != (self.x, self.v, self.direction, self.x_max, len(self.events))
 
+
+    def _continue(self, t_end, carry):
+        """``_integrate``'s first step when it is its only one: in motion under the same
+        held pressures as the last call, which ended in motion, the interval within the
+        step the loop would take, the step accepted and ending on no event. The same
+        helpers and the same order of arithmetic as the loop, so the result is the loop's
+        to the bit (tests/test_model.py); None where the loop has more to do."""
+        a0, setup = carry
+        n, c, bound, _, accel, two_c_inv_m, top_speed, m_per_c = setup
+        h, tol, x_floor, v_floor, two_omega, omega_step = self._control
+        t, x, v, d, proposal = self.t, self.x, self.v, self.direction, self.step
+        step, first = t_end - t, (proposal if proposal < h else h)
+        speed = v * d
+        if c > 0.0:
+            drift = math.sqrt((a0 if a0 > 0.0 else -a0) * m_per_c)
+            if drift > speed:
+                speed = drift
+        stable = _stable_step(c, speed, two_c_inv_m, top_speed, two_omega, omega_step)
+        if first > STABILITY_MARGIN * stable:
+            first = STABILITY_MARGIN * stable
+        if not (0.0 < step and (step <= first or step - first <= 1e-12 * max(1.0, t_end))):
+            return None  # (False for NaN)
+        x1, v1, a1, err_x, err_v = rk4_embedded_step(accel, t, x, v, step, a0)
+        err = _error(x, x1, v * d, v1 * d, err_x, err_v, tol, x_floor, v_floor)
+        if not (err <= 1.0 and (x1 - x) * d >= 0.0 and (x1 - bound) * d < 0.0
+                and v1 * d > 0.0 and step <= _stable_step(c, v1 * d, two_c_inv_m,
+                                                          top_speed, two_omega, omega_step)):
+            return None
+        self.step_counts[n] += 1
+        grown = step * step_factor(err)
+        if grown > proposal:  # a step shortened to end the interval says little more
+            self.step = grown
+        self.t, self.x, self.v, self._fsal = t_end, x1, v1, (a1, setup)
+        if x1 > self.x_max:
+            self.x_max = x1
+        return x1 != x or v1 != v
 
     def _too_short(self, t, x, v, step, err, stable, shortest):
         raise StepSizeError(
@@ -448,8 +514,8 @@ class ValveModel:
             f"{stable:.3g} s)")
 
     def _integrate(self, t_end, drive, held):
-        """The event-exact RK4 loop under step control; True if it ended at rest under a
-        constant force.
+        """The event-exact RK4 loop under step control, to ``t_end`` exactly; True if the
+        state changed beyond the time. It writes the state only at its end.
 
         Stability. The Jacobian of (x' = v, v' = a) is [[0, 1], [-k/m, -beta]], beta =
         2 c |v| / m (Eq. 14; 0 in the air phase and where cavitation bounds the suction).
@@ -469,33 +535,35 @@ class ValveModel:
         the accepted step's error; it starts again from ``h`` when the poppet breaks away
         from rest.
         """
-        k, f, inv_m, h, x_stroke = self._constants
-        tol, x_floor, v_floor, two_omega, omega_step = self._control
-        boundaries, dampings, cavitation = self._boundaries, self._dampings, self._cavitation
-        record = self._record
-        counts = self.step_counts
-        rested = False
-        sliver = 1e-12 * max(1.0, abs(t_end))
-        shortest = MIN_STEP * max(1.0, abs(t_end))
-        events = self.events
+        h, tol, x_floor, v_floor, two_omega, omega_step = self._control
         t, x, v, d = self.t, self.x, self.v, self.direction
-        x_max = self.x_max
-        proposal = self.step
-        fsal, self._fsal = (self._fsal if held else None), None
-        configured = False  # the fluid at the orifice, its bound and accel are set up
+        x0, v0, d0, n_events = x, v, d, len(self.events)
+        x_max, proposal, counts = self.x_max, self.step, self.step_counts
+        scale = abs(t_end)
+        if scale < 1.0:
+            scale = 1.0
+        sliver, shortest = 1e-12 * scale, MIN_STEP * scale
+        rested = False
+        carry, self._fsal = self._fsal, None
+        if held and carry is not None:  # going on in motion where the last call ended
+            a0, setup = carry
+            n, c, bound, suction, accel, two_c_inv_m, top_speed, m_per_c = setup
+            configured = True
+        else:
+            configured = False  # the fluid at the orifice, its bound and accel are set up
         while t < t_end:
             if x > x_max:
                 x_max = x
             remaining = t_end - t
             if d == 0:  # at rest: seated, at full stroke, or stopped mid-stroke
+                k, f, x_stroke = self.params.k, self.params.f, self.params.x_stroke
                 step = remaining if remaining - h <= sliver else h  # no sliver at the end
-                self.x = x
-                d = self._break_away(drive(t) - k * x)
+                d = self._break_away(drive(t) - k * x, x)
                 if d == 0:
                     if held:  # constant force: it stays at rest for the whole interval
                         t, rested = t_end, True
                         break
-                    d_end = self._break_away(drive(t + step) - k * x)
+                    d_end = self._break_away(drive(t + step) - k * x, x)
                     if d_end == 0:
                         t = t_end if step == remaining else t + step
                         continue
@@ -504,45 +572,24 @@ class ValveModel:
                     t += find_root(g, 0.0, step, g(0.0), g(step))
                     d = d_end
                 if x <= 0.0:
-                    record(t, LEFT_SEAT, 0.0)
+                    self._record(t, LEFT_SEAT, 0.0)
                     x_max = 0.0  # a new opening: the peak hold starts again
                 elif x >= x_stroke:
-                    record(t, LEFT_FULL_STROKE, 0.0)
-                elif not (events and events[-1][0] == t):  # not the restart after a reset
-                    record(t, STARTED, 0.0)
+                    self._record(t, LEFT_FULL_STROKE, 0.0)
+                elif not (self.events and self.events[-1][0] == t):  # not after a reset
+                    self._record(t, STARTED, 0.0)
                 proposal, configured = h, False
                 continue
             if not configured:
-                # moving in direction d: the fluid at the orifice and the next boundary are
-                # fixed until the next event (moving down, a boundary at x belongs to the
-                # region above)
-                n = 0
-                for boundary in boundaries:
-                    if boundary < x or (boundary == x and d > 0):
-                        n += 1
-                c = dampings[n - 1] if n else 0.0
-                if d > 0:
-                    bound = boundaries[n] if n < len(boundaries) else x_stroke
-                else:
-                    bound = boundaries[n - 1] if n and boundaries[n - 1] > 0.0 else 0.0
-                suction = cavitation if (d < 0 and c > 0.0) else None
-                accel = _acceleration(drive, self._held_force if held else None, k, c,
-                                      f * d, suction, inv_m)
-                if fsal is not None and fsal[:4] == (self._held, t, x, v):
-                    a0 = fsal[4]  # K1 of this step, computed at the end of the last call
-                else:
-                    a0 = accel(t, x, v)
-                fsal = None
+                setup = self._setup(x, d, drive, held)
+                n, c, bound, suction, accel, two_c_inv_m, top_speed, m_per_c = setup
+                a0 = accel(t, x, v)
                 configured = True
-                two_c_inv_m = 2.0 * c * inv_m  # beta = 2 c |v| / m: RK4's stiffness
-                # beyond the cavitation limit the force no longer depends on v
-                top_speed = math.sqrt(suction / c) if suction is not None else math.inf
-                step = proposal if proposal < h else h
                 if c > 0.0:
                     # a step that starts a transient (after an event or a change of the
                     # force): on e' = -beta e the estimate is z^4 (1 + z/2) / 72 |e|,
                     # z = h beta, with e = |a| / beta the velocity the transient relaxes
-                    speed = max(abs(v), math.sqrt(abs(a0) / (c * inv_m)))
+                    speed = max(abs(v), math.sqrt(abs(a0) * m_per_c))
                     beta = two_c_inv_m * min(speed, top_speed)
                     if beta > 0.0 and a0 != 0.0:
                         q = 72.0 * tol * max(abs(v), v_floor) * beta / abs(a0)
@@ -554,15 +601,12 @@ class ValveModel:
                             proposal = first
 
             step = proposal if proposal < h else h
-            if c > 0.0:
-                speed = v if v > 0.0 else -v
-                drift = math.sqrt((a0 if a0 > 0.0 else -a0) / (c * inv_m))  # sqrt(|F| / c)
+            speed = v * d  # |v|
+            if c > 0.0:  # judged at the larger of |v| and sqrt(|F| / c)
+                drift = math.sqrt((a0 if a0 > 0.0 else -a0) * m_per_c)
                 if drift > speed:
                     speed = drift
-                beta = two_c_inv_m * (speed if speed < top_speed else top_speed)
-                stable = RK4_REAL_LIMIT / beta if beta >= two_omega else omega_step
-            else:
-                stable = omega_step
+            stable = _stable_step(c, speed, two_c_inv_m, top_speed, two_omega, omega_step)
             if step > STABILITY_MARGIN * stable:
                 step = STABILITY_MARGIN * stable
             cut = remaining - step <= sliver  # the last step of the interval: ends on t_end
@@ -573,23 +617,10 @@ class ValveModel:
             rejected = False
             while True:
                 x1, v1, a1, err_x, err_v = rk4_embedded_step(accel, t, x, v, step, a0)
-                scale_x, scale_v = abs(x1), abs(v1)
-                if abs(x) > scale_x:
-                    scale_x = abs(x)
-                if abs(v) > scale_v:
-                    scale_v = abs(v)
-                err = abs(err_x) / (tol * (scale_x if scale_x > x_floor else x_floor))
-                err_v = abs(err_v) / (tol * (scale_v if scale_v > v_floor else v_floor))
-                if err_v > err:
-                    err = err_v
-                if c > 0.0:  # RK4's stability bound at the end state
-                    beta = two_c_inv_m * (abs(v1) if abs(v1) < top_speed else top_speed)
-                    end_stable = RK4_REAL_LIMIT / beta if beta >= two_omega else omega_step
-                else:
-                    end_stable = omega_step
-                if not (x1 - x1 == 0.0 and v1 - v1 == 0.0 and err_v == err_v):
-                    err = math.nan  # not finite: the step blew up
-                elif err <= 1.0 and step <= end_stable and (x1 - x) * d >= 0.0:
+                err = _error(x, x1, v * d, v1 * d, err_x, err_v, tol, x_floor, v_floor)
+                end_stable = _stable_step(c, v1 * d, two_c_inv_m, top_speed, two_omega,
+                                          omega_step)
+                if err <= 1.0 and step <= end_stable and (x1 - x) * d >= 0.0:
                     break
                 counts[REJECTED] += 1
                 retry = step * step_factor(err, True) if not err <= 1.0 else step
@@ -602,67 +633,95 @@ class ValveModel:
                 step, rejected, cut = retry, True, False
             counts[n] += 1
             factor = step_factor(err, rejected)
-            if cut:  # a step shortened to end the interval says little about the next
-                if step * factor > proposal:
-                    proposal = step * factor
-            else:
+            if not cut:
                 proposal = step * factor
-
-            crosses = (x1 - bound) * d >= 0.0
-            reverses = v1 * d <= 0.0
-            if reverses and v == 0.0 and not crosses:
-                # started from rest but the force fell away within the step: retry shorter
-                # (the half step's error is within the accepted full step's)
-                configured = False
-                if step > 1e-15:
-                    h_retry = 0.5 * step
-                    x1, v1 = rk4_step(accel, t, x, v, h_retry)
-                    if v1 * d > 0.0:
-                        t, x, v = t + h_retry, x1, v1
-                        continue
-                t = t_end if cut else t + step
-                d = 0
-                continue
-            if not (crosses or reverses):
+            elif step * factor > proposal:  # a step shortened to end the interval says
+                proposal = step * factor  # little about the next
+            if (x1 - bound) * d < 0.0 and v1 * d > 0.0:  # no event within the step
                 t, x, v, a0 = (t_end if cut else t + step), x1, v1, a1
                 continue
-            s_event, kind = step, None
-            if crosses:
-                g = lambda s: rk4_step(accel, t, x, v, s)[0] - bound  # noqa: E731
-                s_event, kind = find_root(g, 0.0, step, x - bound, x1 - bound), "position"
-            if reverses and v != 0.0:
-                gv = lambda s: rk4_step(accel, t, x, v, s)[1]  # noqa: E731
-                s_v = find_root(gv, 0.0, step, v, v1)
-                if kind is None or s_v < s_event:
-                    s_event, kind = s_v, "velocity"
-            x_e, v_e = rk4_step(accel, t, x, v, s_event)
-            t += s_event
+            # an event: a boundary crossed or the velocity reversed within the step
             configured = False
-            if kind == "velocity":
-                x, v, d = min(max(x_e, 0.0), x_stroke), 0.0, 0
-                record(t, STOPPED, v_e)
-            elif d > 0 and bound == x_stroke:
-                x, v, d = x_stroke, 0.0, 0
-                record(t, FULL_STROKE, v_e)
-            elif d > 0 and bound == boundaries[0]:
-                # oil meets the top wall: v = 0 at the onset of phase 2 (paper)
-                x, v, d = bound, 0.0, 0
-                record(t, OIL_REACHED, v_e)
-            elif d > 0:  # one liquid follows another: the column moves on
-                x, v = bound, v_e
-                record(t, LAYER_REACHED, v_e)
-            elif bound == 0.0:
-                x, v, d = 0.0, 0.0, 0
-                record(t, SEAT_REACHED, v_e)
-            elif bound == boundaries[0]:
-                x, v = bound, v_e
-                record(t, AIR_REGION, v_e)
-            else:
-                x, v = bound, v_e
-                record(t, LAYER_LEFT, v_e)
-        if held and configured and d != 0:
-            self._fsal = (self._held, t, x, v, a0)
-        self.t, self.x, self.v, self.direction = t, x, v, d
-        self.x_max = max(x_max, x)
+            t, x, v, d, x_max = self._event(accel, t, x, v, d, x_max, step, bound, x1, v1,
+                                            t_end if cut else t + step)
+        if held and configured and d != 0:  # valid until the state or the pressures change
+            self._fsal = (a0, setup)
+        elif rested:  # it stays at rest while the pressures stay the same
+            self._rests_under = self._held
+        self.t, self.x, self.v, self.direction = t_end, x, v, d  # no drift: t_end exactly
+        self.x_max = x_max if x_max > x else x
         self.step = proposal
-        return rested
+        return x != x0 or v != v0 or d != d0 or len(self.events) != n_events
+
+    def _setup(self, x, d, drive, held):
+        """What the loop needs while moving in direction d from x until the next event:
+        (layer n, its c, the next boundary, the cavitation bound or None, a(t, x, v),
+        2 c / m, the speed beyond which cavitation bounds the suction, m / c). Moving down,
+        a boundary at x belongs to the region above."""
+        k, f, inv_m, _, x_stroke, boundaries, dampings, cavitation = self._loop
+        n = 0
+        for boundary in boundaries:
+            if boundary < x or (boundary == x and d > 0):
+                n += 1
+        c = dampings[n - 1] if n else 0.0
+        if d > 0:
+            bound = boundaries[n] if n < len(boundaries) else x_stroke
+        else:
+            bound = boundaries[n - 1] if n and boundaries[n - 1] > 0.0 else 0.0
+        suction = cavitation if (d < 0 and c > 0.0) else None
+        accel = _acceleration(drive, self._held_force if held else None, k, c, f * d,
+                              suction, inv_m)
+        # beyond the cavitation limit the force no longer depends on v
+        top_speed = math.sqrt(suction / c) if suction is not None else _INF
+        return (n, c, bound, suction, accel, 2.0 * c * inv_m, top_speed,
+                1.0 / (c * inv_m) if c > 0.0 else 0.0)
+
+    def _event(self, accel, t, x, v, d, x_max, step, bound, x1, v1, t_next):
+        """The state after a step (from t, x, v, ending at t_next with x1, v1) in which x
+        crossed ``bound`` or v reversed: the first of them located to round-off, the
+        event recorded. Returns (t, x, v, d, x_max)."""
+        x_stroke, boundaries = self.params.x_stroke, self._boundaries
+        crosses = (x1 - bound) * d >= 0.0
+        if not crosses and v == 0.0:
+            # started from rest but the force fell away within the step: retry shorter
+            # (the half step's error is within the accepted full step's)
+            if step > 1e-15:
+                h_retry = 0.5 * step
+                x1, v1 = rk4_step(accel, t, x, v, h_retry)
+                if v1 * d > 0.0:
+                    return t + h_retry, x1, v1, d, x_max
+            return t_next, x, v, 0, x_max
+        s_event, kind = step, None
+        if crosses:
+            g = lambda s: rk4_step(accel, t, x, v, s)[0] - bound  # noqa: E731
+            s_event, kind = find_root(g, 0.0, step, x - bound, x1 - bound), "position"
+        if v1 * d <= 0.0 and v != 0.0:
+            gv = lambda s: rk4_step(accel, t, x, v, s)[1]  # noqa: E731
+            s_v = find_root(gv, 0.0, step, v, v1)
+            if kind is None or s_v < s_event:
+                s_event, kind = s_v, "velocity"
+        x_e, v_e = rk4_step(accel, t, x, v, s_event)
+        t += s_event
+        if kind == "velocity":
+            x, v, d = min(max(x_e, 0.0), x_stroke), 0.0, 0
+            self._record(t, STOPPED, v_e)
+        elif d > 0 and bound == x_stroke:
+            x, v, d = x_stroke, 0.0, 0
+            self._record(t, FULL_STROKE, v_e)
+        elif d > 0 and bound == boundaries[0]:
+            # oil meets the top wall: v = 0 at the onset of phase 2 (paper)
+            x, v, d = bound, 0.0, 0
+            self._record(t, OIL_REACHED, v_e)
+        elif d > 0:  # one liquid follows another: the column moves on
+            x, v = bound, v_e
+            self._record(t, LAYER_REACHED, v_e)
+        elif bound == 0.0:
+            x, v, d = 0.0, 0.0, 0
+            self._record(t, SEAT_REACHED, v_e)
+        elif bound == boundaries[0]:
+            x, v = bound, v_e
+            self._record(t, AIR_REGION, v_e)
+        else:
+            x, v = bound, v_e
+            self._record(t, LAYER_LEFT, v_e)
+        return t, x, v, d, x_max
