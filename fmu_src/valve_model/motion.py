@@ -40,8 +40,8 @@ Standard library only: this module is bundled into the FMU.
 
 import math
 
-from .integrator import (RK4_DISC_LIMIT, RK4_REAL_LIMIT, SAFETY, find_root, rk4_embedded_step,
-                         rk4_step, step_factor)
+from .integrator import (RK4_DISC_LIMIT, RK4_REAL_LIMIT, SAFETY, SHRINK_MIN, find_root,
+                         rk4_embedded_step, rk4_step, step_factor)
 from .parameters import INPUT_SPECS, KV_PER_AREA, KV_PER_CV, TOLERANCE_RANGE, ValveParameters
 
 SEATED, AIR_PHASE, OIL_PHASE, FULLY_OPEN = 0, 1, 2, 3
@@ -625,7 +625,9 @@ class ValveModel:
                 counts[REJECTED] += 1
                 retry = step * step_factor(err, True) if not err <= 1.0 else step
                 if step > end_stable and STABILITY_MARGIN * end_stable < retry:
-                    retry = STABILITY_MARGIN * end_stable
+                    # at most SHRINK_MIN at once: the end state of a step that blew up
+                    # gives no stable step worth trusting
+                    retry = max(STABILITY_MARGIN * end_stable, SHRINK_MIN * step)
                 if retry >= step:  # within tolerance, but x moved against the motion
                     retry = 0.5 * step
                 if retry < shortest:
