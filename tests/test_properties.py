@@ -1,6 +1,9 @@
-"""Properties over random command histories, communication steps and parameter sets
-(hypothesis): the state stays physical, a valve below its crack pressure never moves, the
-energy balances, the FMU is the plain model, and splitting a step changes nothing."""
+"""Properties over random command histories, communication steps, internal steps and
+parameter sets (hypothesis): the state stays physical, a valve below its crack pressure
+never moves, the energy balances and is never created, commands oscillating around the
+crack pressure (as functions of time, fully filled chambers, any h, communication steps up
+to 1e-2 s) agree with a tight-tolerance reference, the FMU is the plain model, and
+splitting a step changes nothing."""
 
 import math
 
@@ -9,7 +12,7 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from valve_model import LEFT_SEAT, ValveModel, ValveParameters
+from valve_model import FULLY_OPEN, LEFT_SEAT, SEATED, ValveModel, ValveParameters
 from valve_model.motion import FULL_STROKE, OIL_REACHED, SEAT_REACHED
 from valve_tools.running.fmu_run import FmuInstance
 
@@ -24,6 +27,13 @@ designs = st.fixed_dictionaries({
 histories = st.lists(st.tuples(st.floats(0.005, 0.1), st.floats(1e5, 60e5)), min_size=1,
                      max_size=4)
 steps = st.sampled_from([3.3e-4, 1e-3, 4e-3])
+#: the largest internal step, up to its maximum; communication steps up to 1e-2 s
+largest_steps = st.one_of(st.just(1e-2), st.floats(1e-5, 1e-2))
+comm_steps = st.one_of(st.just(1e-2), st.floats(2e-4, 1e-2))
+#: chambers from fully filled (x_air = 0) to no liquid in the stroke
+fillings = st.one_of(st.just(0.0), st.floats(0.0, 0.04))
+#: commands oscillating around the crack pressure: (offset from it Pa, amplitude Pa, Hz)
+oscillations = st.tuples(st.floats(-2e5, 2e5), st.floats(0.5e5, 4e5), st.floats(1.0, 20.0))
 SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
 #: Always among the examples: the paper's valve opened, held and closed again.
 PAPER = {"m": REFERENCE.m, "k": REFERENCE.k, "d_orifice": 4e-3, "x_air": 15e-3,
@@ -52,17 +62,36 @@ def held_run(params, command, stop, step):
     return model, rows
 
 
-@settings(max_examples=25, **SETTINGS)
-@given(design=designs, history=histories, step=steps)
-@example(design=PAPER, history=CYCLE, step=1e-3)
-def test_the_state_stays_physical(design, history, step):
-    params = REFERENCE.with_changes(**design)
-    command, stop = command_of(history)
-    model, rows = held_run(params, command, stop, step)
+def assert_possible(model, rows, params):
+    """No state a valve cannot have: x within the stroke, phase and layer what x and the
+    liquid inventory make them, an opening for every seating (and one more if open)."""
+    boundaries = [x for x, _ in params.layers]
     for r in rows:
         assert 0.0 <= r["x"] <= params.x_stroke and r["x"] <= r["x_max"] <= params.x_stroke
         assert all(math.isfinite(value) for value in r.values()), r
         assert r["p_oil"] >= params.p_vapour * (1 - 1e-12)
+        assert r["layer"] == sum(1 for b in boundaries if b <= r["x"]) or (
+            r["x"] in boundaries and r["v"] < 0.0), r  # at a boundary moving down: below
+        if r["phase"] == SEATED:
+            assert r["x"] == 0.0 and r["v"] == 0.0
+        if r["phase"] == FULLY_OPEN:
+            assert r["x"] == params.x_stroke and r["v"] == 0.0
+    cracks = [e[1] for e in model.events if e[1] in (LEFT_SEAT, SEAT_REACHED)]
+    assert cracks[::2] == [LEFT_SEAT] * len(cracks[::2])  # they alternate, from a crack
+    assert cracks[1::2] == [SEAT_REACHED] * len(cracks[1::2])
+    if not boundaries or boundaries[0] == 0.0:  # no air column: the oil never "reaches"
+        assert OIL_REACHED not in [e[1] for e in model.events]
+
+
+@settings(max_examples=25, **SETTINGS)
+@given(design=designs, history=histories, step=steps, h=largest_steps)
+@example(design=PAPER, history=CYCLE, step=1e-3, h=REFERENCE.h)
+@example(design=dict(PAPER, x_air=0.0), history=CYCLE, step=1e-2, h=1e-2)
+def test_the_state_stays_physical(design, history, step, h):
+    params = REFERENCE.with_changes(h=h, **design)
+    command, stop = command_of(history)
+    model, rows = held_run(params, command, stop, step)
+    assert_possible(model, rows, params)
 
 
 @settings(max_examples=25, **SETTINGS)
@@ -110,6 +139,71 @@ def test_the_energy_balances(design, history):
         assert dissipated > 0.0 and stops > 0.0 and model.openings == 1
     assert abs(residual) <= 2e-3 * max(scale, 1.0), (residual, drive_work, energy, dissipated,
                                                       stops)
+
+
+class Oscillating:
+    """A command oscillating around the crack pressure, a function of time (Pa absolute)."""
+
+    def __init__(self, params, offset, amplitude, frequency):
+        self.mean = params.p_ambient + params.crack_pressure_gauge(UPSTREAM) + offset
+        self.amplitude, self.omega = amplitude, 2.0 * math.pi * frequency
+
+    def __call__(self, t):
+        return max(self.mean + self.amplitude * math.sin(self.omega * t), 0.0)
+
+
+def function_run(params, command, stop, step, **numerics):
+    """The plain model given the command as a function of time, read every ``step``."""
+    model, rows = ValveModel(params.with_changes(**numerics)), []
+    for k in range(int(math.ceil(stop / step))):
+        model.advance(k * step + step, command, UPSTREAM)
+        rows.append(model.readout(command(model.t), UPSTREAM))
+    return model, rows
+
+
+@settings(max_examples=12, **SETTINGS)
+@given(design=designs, filling=fillings, oscillation=oscillations, h=largest_steps,
+       step=comm_steps)
+@example(design=PAPER, filling=5e-3, oscillation=(-0.1e5 + 0.0, 2e5, 5.0), h=1e-2,
+         step=1e-2)  # the issue's: 19.3 +- 2 bar, x_air 5 mm, one read per 10 ms ...
+@example(design=dict(PAPER, d_orifice=2e-3), filling=0.0, oscillation=(0.0, 2e5, 5.0),
+         h=1e-2, step=1e-2)  # ... and fully filled, 2 mm
+def test_oscillating_commands_agree_with_a_tight_reference(design, filling, oscillation, h,
+                                                          step):
+    """Commands as functions of time around the crack pressure, any h, any communication
+    step: a state a valve can have, the same events as a run at tolerance 1e-10, and
+    within the accuracy the default tolerance is chosen for (|dx| <= 1e-4 of the stroke,
+    |dv| <= 1 % of the peak speed, docs/step-control.md)."""
+    params = REFERENCE.with_changes(h=h, **dict(design, x_air=filling))
+    command = Oscillating(params, *oscillation)
+    model, rows = function_run(params, command, 0.6, step)
+    assert_possible(model, rows, params)
+    ref_model, ref_rows = function_run(params, command, 0.6, step, tolerance=1e-10)
+    assert [e[1] for e in model.events] == [e[1] for e in ref_model.events]
+    peak = max(abs(r["v"]) for r in ref_rows)
+    for r, ref in zip(rows, ref_rows):
+        assert abs(r["x"] - ref["x"]) <= 1e-4 * params.x_stroke
+        assert abs(r["v"] - ref["v"]) <= 1e-2 * peak
+
+
+@settings(max_examples=12, **SETTINGS)
+@given(design=designs, filling=fillings, oscillation=oscillations, h=largest_steps,
+       step=comm_steps)
+@example(design=PAPER, filling=5e-3, oscillation=(-0.1e5, 2e5, 5.0), h=2e-3, step=1e-2)
+def test_energy_is_never_created(design, filling, oscillation, h, step):
+    """Held inputs, so the work of the pressures is exact (F_drive dx over each step): it is
+    at least the kinetic and spring energy gained at every communication point, to the
+    tolerance (of the work done so far)."""
+    params = REFERENCE.with_changes(h=h, **dict(design, x_air=filling))
+    command = Oscillating(params, *oscillation)
+    model, work, scale = ValveModel(params), 0.0, 0.0
+    for k in range(int(math.ceil(0.6 / step))):
+        p_c, x0 = command(k * step), model.x
+        model.advance(k * step + step, p_c, UPSTREAM)
+        dw = model.driving_force(p_c, UPSTREAM) * (model.x - x0)
+        work, scale = work + dw, scale + abs(dw)
+        gained = 0.5 * params.m * model.v ** 2 + 0.5 * params.k * model.x ** 2
+        assert gained - work <= model.tolerance * scale, (k, gained, work)
 
 
 @pytest.fixture(scope="module")
