@@ -227,6 +227,23 @@ def test_the_status_table_through_the_c_host(host, fmu_folder):
     assert logs(proc.stdout, "OK")[0].startswith("OK logEvents t = 0 s: left the seat")
 
 
+def test_the_tolerance_statuses_through_the_c_host(host, fmu_folder):
+    _, library, _, vrs = fmu_folder
+    script = [instantiate(fmu_folder), "setup_tolerance 0 nan",  # not a tolerance: error
+              "reset", "setup_tolerance 0 1e-15",                 # below the range: clamped
+              "enter", "exit", f"set_real {vrs['p_command']} 3e6", "step 0 0.01",
+              "reset", "setup_tolerance 0 1e-4", "enter", "exit",  # within it: taken
+              f"set_real {vrs['p_command']} 3e6", "step 0 0.01", "free"]
+    proc = run_host(host, library, script)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert statuses(proc.stdout, "setup_tolerance") == ["ERROR", "WARNING", "OK"]
+    assert statuses(proc.stdout, "step") == ["OK", "OK"]
+    assert any("tolerance = nan is not a finite positive number" in e
+               for e in logs(proc.stdout, "ERROR"))
+    assert any("tolerance = 1e-15 is outside what the step control supports" in w
+               and "1e-12 is used" in w for w in logs(proc.stdout, "WARNING"))
+
+
 # --- the process -----------------------------------------------------------------------------
 @pytest.mark.parametrize("free", [True, False])
 def test_the_host_exits_cleanly(host, fmu_folder, free):

@@ -4,7 +4,7 @@
  * commands it reads from stdin, one per line, printing one line per command:
  *
  *   instantiate NAME GUID URI LOGGING [TYPE]     -> "instantiate ok" | "instantiate NULL"
- *   setup START [STOP]  enter  exit  terminate  reset  free
+ *   setup START [STOP]  setup_tolerance START TOLERANCE  enter  exit  terminate  reset  free
  *   set_real VR VALUE   set_string VR TEXT...   get_real VR...   get_integer VR...
  *   step T H            advance H (a step from the end of the last good one)
  *   debug_logging ON [CATEGORY...]
@@ -130,6 +130,14 @@ int main(int argc, char **argv) {
             int n = sscanf(rest, "%lf %lf", &start, &stop);
             now = start;
             report(command, F(fmi2SetupExperiment)(c, fmi2False, 0.0, start, n == 2, stop));
+        } else if (!strcmp(command, "setup_tolerance")) {
+            double start = 0.0, tolerance = 0.0;
+            char text[64] = "";
+            sscanf(rest, "%lf %63s", &start, text);
+            tolerance = strtod(text, NULL); /* accepts nan and inf */
+            now = start;
+            report(command, F(fmi2SetupExperiment)(c, fmi2True, tolerance, start, fmi2False,
+                                                    0.0));
         } else if (!strcmp(command, "enter")) {
             report(command, F(fmi2EnterInitializationMode)(c));
         } else if (!strcmp(command, "exit")) {
