@@ -6,23 +6,29 @@ Every figure is a median of ``--repeat`` runs, and every ratio is measured side 
 in this run (figures move with the machine's load; ratios much less):
 
 1. The reference openings (4 mm, 2 mm; the reference command-pressure history held over
-   communication steps of 1e-4 s and 1e-3 s) at the default internal step against the
-   paper's h = 5e-6 s: the FMU's own time in ``fmi2DoStep`` (a C host,
+   communication steps of 1e-3 s and 1e-4 s) at the default tolerance against the paper's
+   fixed h = 5e-6 s (``PAPER_RUN``): the FMU's own time in ``fmi2DoStep`` (a C host,
    tests/native/fmi2_host.c, times each call) and end to end through fmpy
-   (``simulate_fmu``), with the largest relative difference of the case's Table 1 and 2
-   figures between the two steps. Target: 1/20 at most, within 0.05 %.
+   (``simulate_fmu``), the largest relative difference of the case's Table 1 and 2 figures
+   between the two, and the RK4 steps each takes (from the plain model, which the FMU is
+   bit for bit) beside the explicit-RK4 limit: the fewest steps the oil phase's stability
+   bound allows, the integral of 2 c |v| / m / RK4_REAL_LIMIT over it. Targets at 1e-3 s:
+   at least 20 times cheaper for 4 mm, 5 times for 2 mm (``TARGETS``).
 2. A resting ``doStep`` (seated, command at ambient) against an empty pythonfmu slave's,
    both through fmpy's ``FMU2Slave.doStep`` (target: 1.5 times at most), and in the C
    host.
 3. An hour at a 10 ms communication step with ten open-and-close cycles against the ten
    cycles back to back, on the FMU's own time (target: twice at most).
-4. The cost of a moving ``doStep`` of one RK4 step: the FMU's, the RK4 step's own, and
-   what is left (the overhead: input checks, state snapshot, events, outputs); with
-   ``--compare`` the same for another build (e.g. an earlier commit's), side by side.
+4. The cost of a moving ``doStep`` of one RK4 step: the FMU's, the RK4 step's own (the
+   paper's four stages), and what is left (the overhead: input checks, the step control's
+   error estimate and decisions, state, events, outputs); with ``--compare`` the same for
+   another build (e.g. an earlier commit's), side by side. Target: half the 4.0 us
+   measured before the step control (issue 12), or half the compared build's.
 5. Parameter studies: cases per second serially and on 2 local workers
    (``study_throughput.measure``).
-6. The limit: the same RK4 and events compiled with numba (``compiled_limit``; install
-   numba to measure it), for the 4 mm and 2 mm openings at the default step.
+6. The limit: the same step-controlled RK4 and events compiled with numba
+   (``compiled_limit``; install numba to measure it), for the 4 mm and 2 mm openings at
+   the default tolerance.
 
 Not a test: it prints figures. It takes a few minutes.
 """
@@ -47,7 +53,15 @@ from valve_tools.packaging import native  # noqa: E402
 from valve_tools.running import fmu_run  # noqa: E402  (fmu_run imports no valve_model)
 
 PAPER_STEP = 5e-6
+#: The paper's fixed step: h = 5e-6 s as the largest step, the step control at its loosest
+#: tolerance, so that a step is shorter only where an event or the end of a communication
+#: step asks for it (the steps taken are printed).
+PAPER_RUN = {"h": PAPER_STEP, "tolerance": 1e-2}
 ORIFICES = {"4mm": 4e-3, "2mm": 2e-3}
+#: (case, communication step): how many times cheaper than PAPER_RUN the default must be.
+TARGETS = {("4mm", 1e-3): 20.0, ("2mm", 1e-3): 5.0}
+#: s: the moving doStep's own overhead before the step control (issue 12).
+OVERHEAD_BEFORE = 4.0e-6
 EMPTY_SLAVE = '''
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
@@ -143,11 +157,15 @@ class CHost:
 
 
 # --- 1. the reference openings -------------------------------------------------------------
-def _opening_lines(host, d_orifice, h, comm, stop=1.0):
+def _held_history(comm, stop=1.0):
     table = fmu_run.input_table(str(fmu_run.REFERENCE_CSV), 5e5, stop, comm)
     grid = fmu_run.communication_grid(stop, comm)
-    held = fmu_run.held_values(table, "p_command", grid)
-    lines = host.start(d_orifice=d_orifice, **({} if h is None else {"h": h}))
+    return grid, fmu_run.held_values(table, "p_command", grid)
+
+
+def _opening_lines(host, parameters, comm, stop=1.0):
+    grid, held = _held_history(comm, stop)
+    lines = host.start(**parameters)
     v = host.vrs
     for k in range(grid.size - 1):
         lines += [f"set_real {v['p_command']} {float(held[k])!r}", f"advance {comm!r}",
@@ -170,27 +188,46 @@ def _figures(stdout, grid, held):
             "rate1": fig.rate_end_phase1, "rate2": fig.rate_phase2}
 
 
+def steps_and_limit(parameters, comm, stop=1.0):
+    """RK4 steps (air, liquid, rejected) of the plain model's run, which the FMU's is bit
+    for bit, and the explicit-RK4 limit of its oil phase: the integral of
+    2 c |v| / m / RK4_REAL_LIMIT (sampled at the communication points, trapezoids)."""
+    from valve_model import OIL_PHASE, ValveParameters
+    from valve_model.integrator import RK4_REAL_LIMIT
+
+    from valve_tools.running import plain
+    p = ValveParameters.reference().with_changes(**parameters)
+    grid, held = _held_history(comm, stop)
+    lookup = dict(zip(grid.tolist(), held.tolist()))
+    traj, model = plain.run_sampled(p, lookup.__getitem__, 5e5, stop, comm)
+    beta = np.where(traj.phase == OIL_PHASE, 2.0 * p.c_oil * np.abs(traj.v) / p.m, 0.0)
+    limit = float(np.sum(0.5 * (beta[1:] + beta[:-1]) * np.diff(traj.time))) / RK4_REAL_LIMIT
+    counts = model.step_counts
+    return (counts[0], sum(counts[1:4]), counts[4]), limit
+
+
 def openings(host, fmu, repeat):
     rows = []
     for case, diameter in ORIFICES.items():
-        for comm in (1e-4, 1e-3):
-            cost, figures = {}, {}
-            for label, h in (("default", None), ("paper", PAPER_STEP)):
-                lines, grid, held = _opening_lines(host, diameter, h, comm)
+        for comm in (1e-3, 1e-4):
+            cost, figures, steps = {}, {}, {}
+            for label, numerics in (("default", {}), ("paper", PAPER_RUN)):
+                parameters = {"d_orifice": diameter, **numerics}
+                lines, grid, held = _opening_lines(host, parameters, comm)
                 outs = [host.run(lines) for _ in range(repeat)]
                 cost[label] = median([host.step_time(out) for out in outs])
                 figures[label] = _figures(outs[0], grid, held)
+                steps[label], limit = steps_and_limit(parameters, comm)
                 walls = []
                 for _ in range(repeat):
                     traj = fmu_run.simulate(fmu, str(fmu_run.REFERENCE_CSV), stop_time=1.0,
                                             output_interval=comm, fresh_process=True,
-                                            start_values={"d_orifice": diameter,
-                                                          **({} if h is None else {"h": h})})
+                                            start_values=parameters)
                     walls.append(traj.extra["wall_time"])
                 cost[label + " fmpy"] = median(walls)
             accuracy = max(abs(figures["default"][k] - figures["paper"][k])
                            / abs(figures["paper"][k]) for k in figures["paper"])
-            rows.append((f"{case} opening, comm {comm:g} s", cost, accuracy))
+            rows.append((case, comm, cost, accuracy, steps, limit))
     return rows
 
 
@@ -211,7 +248,8 @@ def empty_slave_fmu(folder):
 
 
 def rk4_step_cost():
-    """One RK4 step of the model's air phase, called directly (no FMU, no bookkeeping)."""
+    """One RK4 step (the paper's four stages) of the model's air phase, called directly (no
+    FMU, no bookkeeping, no error estimate)."""
     import timeit
 
     from valve_model.integrator import rk4_step
@@ -251,35 +289,31 @@ def hour_against_cycles(host, repeat):
 
 # --- 6. the limit ----------------------------------------------------------------------------------
 def compiled(repeat):
-    from compiled_limit import compiled_opening
+    from compiled_limit import compiled_opening, controls
     from valve_model import ValveParameters
-    from valve_model.motion import STIFFNESS_LIMIT
 
     from valve_tools.running import plain
-    from valve_tools.figures.metrics import measure_opening
     opening = compiled_opening()
     if opening is None:
         return None
     comm, stop = 1e-4, 1.0
-    table = fmu_run.input_table(str(fmu_run.REFERENCE_CSV), 5e5, stop, comm)
-    grid = fmu_run.communication_grid(stop, comm)
-    held = fmu_run.held_values(table, "p_command", grid)
+    grid, held = _held_history(comm, stop)
     rows = []
     for case, diameter in ORIFICES.items():
         p = ValveParameters.reference().with_changes(d_orifice=diameter)
         forces = (p.A_piston * (held - p.p_ambient) - p.A_poppet * (5e5 - p.p_ambient)
                   - p.m * p.g - p.k * p.x_c)
         args = (forces[:-1].copy(), comm, p.k, p.f, 1.0 / p.m, p.h, p.x_air, p.x_stroke,
-                p.c_oil, STIFFNESS_LIMIT)
+                p.c_oil, controls(p, p.tolerance))
         opening(*args)  # compile
         times = []
         for _ in range(repeat):
             started = time.perf_counter()
-            t_open, t_full = opening(*args)
+            t_open, t_full, _ = opening(*args)
             times.append(time.perf_counter() - started)
         lookup = dict(zip(grid.tolist(), held.tolist()))
-        traj, _ = plain.run_sampled(p, lookup.__getitem__, 5e5, stop, comm)
-        python = measure_opening(traj).duration
+        _, model = plain.run_sampled(p, lookup.__getitem__, 5e5, stop, comm)
+        python = model.last_opening
         rows.append((case, median(times), abs((t_full - t_open) - python) / python))
     return rows
 
@@ -302,15 +336,28 @@ def main(argv=None):
         host = CHost(Path(args.fmu), tmp)
         say(f"valve FMU {args.fmu}; median of {args.repeat} runs; ratios side by side")
         say()
-        say(f"{'case':<34} {'default':>10} {'h=5e-6':>10} {'ratio':>7} {'accuracy':>9}")
-        say("-" * 74)
+        say(f"{'reference opening':<40} {'default':>10} {'h=5e-6':>10} {'cheaper':>8} "
+            f"{'target':>14} {'figures':>8}")
+        say("-" * 96)
         opening_rows = openings(host, args.fmu, args.repeat)
-        for label, cost, accuracy in opening_rows:
-            say(f"{label + ', FMU doStep':<34} {cost['default']:9.4f}s {cost['paper']:9.4f}s "
-                f"{cost['default'] / cost['paper']:7.3f} {accuracy:9.1e}")
-            say(f"{label + ', fmpy end to end':<34} {cost['default fmpy']:9.4f}s "
-                f"{cost['paper fmpy']:9.4f}s {cost['default fmpy'] / cost['paper fmpy']:7.3f}")
-        say("  (target: ratio <= 0.05 with every figure within 5e-4)")
+        for case, comm, cost, accuracy, steps, limit in opening_rows:
+            ratio = cost["paper"] / cost["default"]
+            target = TARGETS.get((case, comm))
+            verdict = ("" if target is None else
+                       f">= {target:g}x {'met' if ratio >= target else 'NOT met'}")
+            say(f"{f'{case}, comm {comm:g} s, FMU doStep':<40} {cost['default']:9.4f}s "
+                f"{cost['paper']:9.4f}s {ratio:7.1f}x {verdict:>14} {accuracy:8.1e}")
+            say(f"{f'{case}, comm {comm:g} s, fmpy end to end':<40} "
+                f"{cost['default fmpy']:9.4f}s {cost['paper fmpy']:9.4f}s "
+                f"{cost['paper fmpy'] / cost['default fmpy']:7.1f}x")
+            air, oil, rejected = steps["default"]
+            p_air, p_oil, p_rejected = steps["paper"]
+            say(f"{'':<4}RK4 steps at the default tolerance: {air} air + {oil} oil "
+                f"(+{rejected} rejected); explicit-RK4 limit of the oil phase {limit:.0f} "
+                f"({oil / limit:.2f} times it); h = 5e-6 s: {p_air} + {p_oil} "
+                f"(+{p_rejected})")
+        say("  (figures: the largest relative difference of the Table 1 and 2 figures "
+            "between the two runs)")
         say()
 
         empty = empty_slave_fmu(tmp)
@@ -330,12 +377,18 @@ def main(argv=None):
         rk4 = rk4_step_cost()
         builds = [("this build", args.fmu)] + ([("compared build", args.compare)]
                                                if args.compare else [])
+        overheads = {}
         for label, fmu in builds:
             moving = median([fmpy_per_call(fmu, "PoppetValve", "moving")
                              for _ in range(args.repeat)])
+            overheads[label] = moving - rk4 - rest_empty
             say(f"{'moving doStep, 1 RK4 step: ' + label:<34} {moving * 1e6:8.2f}us; RK4 step "
                 f"{rk4 * 1e6:.2f}us, pythonfmu+fmpy call {rest_empty * 1e6:.2f}us, the FMU's "
-                f"overhead {(moving - rk4 - rest_empty) * 1e6:.2f}us")
+                f"overhead {overheads[label] * 1e6:.2f}us")
+        before = overheads.get("compared build", OVERHEAD_BEFORE)
+        which = "the compared build's" if args.compare else "4.0 us before issue 12"
+        say(f"  (target: overhead <= half of {which}: <= {before / 2 * 1e6:.2f}us, "
+            f"{'met' if overheads['this build'] <= before / 2 else 'NOT met'})")
         say()
 
         if not args.no_studies:
@@ -354,8 +407,8 @@ def main(argv=None):
         if limit is None:
             say("the compiled limit: numba is not installed (pip install numba)")
         else:
-            fmu_cost = {label.split()[0]: cost["default"] for label, cost, _ in opening_rows
-                        if "comm 0.0001" in label}
+            fmu_cost = {case: cost["default"] for case, comm, cost, _, _, _ in opening_rows
+                        if comm == 1e-4}
             for case, seconds, difference in limit:
                 say(f"{case + ' opening compiled (numba)':<34} {seconds * 1e3:8.3f}ms  "
                     f"the FMU's doStep time is {fmu_cost[case] / seconds:.0f} times this "

@@ -143,12 +143,18 @@ def _run(fmu_path, table, stop_time, output_interval, start_values, output=OUTPU
         messages.append((_STATUS[status] if 0 <= status < len(_STATUS) else str(status),
                          message.decode("utf-8", "replace")))
 
+    # A tolerance given as a start value is also the host's (fmi2SetupExperiment), which
+    # the FMU uses before its parameter (fmpy passes the DefaultExperiment's otherwise).
+    tolerance = (start_values or {}).get("tolerance")
+    if isinstance(tolerance, (tuple, list)):
+        tolerance = tolerance[0]
     started = _time.perf_counter()
     try:
         result = simulate_fmu(str(fmu_path), stop_time=stop_time,
                               output_interval=output_interval, input=table,
                               output=list(output), start_values=dict(start_values or {}),
-                              debug_logging=True, logger=logger)
+                              relative_tolerance=tolerance, debug_logging=True,
+                              logger=logger)
     except FMICallException as exc:
         raise FmuRunError(f"{fmu_path}: {exc}", messages) from None
     wall = _time.perf_counter() - started
