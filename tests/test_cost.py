@@ -1,30 +1,12 @@
 """What the valve costs, checked for correctness (the figures are benchmarks/speed.py's):
-the default internal step is the accuracy study's choice, and a resting valve costs no
-integration, in the model and in the FMU, where the native front completes resting steps
-without calling the Python slave at all."""
+a resting valve costs no integration, in the model and in the FMU, where the native front
+completes resting steps without calling the Python slave at all. (The default tolerance is
+the accuracy study's choice: tests/test_step_control.py.)"""
 
 import pytest
 
-from valve_model import DEFAULT_INTERNAL_STEP, ValveModel
-from valve_tools.studies import step_accuracy
+from valve_model import ValveModel
 from valve_tools.running.fmu_run import FmuInstance
-
-
-@pytest.fixture(scope="module")
-def study():
-    return step_accuracy.study(log=lambda message: None)
-
-
-def test_the_default_step_is_the_studys_choice(study):
-    assert step_accuracy.chosen_step(study) == DEFAULT_INTERNAL_STEP
-    [at_default] = [r for r in study["rows"] if r["h"] == DEFAULT_INTERNAL_STEP]
-    assert at_default["worst"] <= step_accuracy.CRITERION  # every figure within 0.05 %
-    assert set(at_default["relative"]) == set(step_accuracy.FIGURE_CASES)
-
-
-def test_the_study_can_tell_steps_apart(study):
-    # the coarsest step misses the criterion: the study is sensitive to h
-    assert max(study["rows"], key=lambda r: r["h"])["worst"] > step_accuracy.CRITERION
 
 
 class _Counter:
@@ -41,8 +23,8 @@ def test_a_resting_model_integrates_nothing(monkeypatch, p_command, where):
     from valve_model import motion
     model = ValveModel()
     assert model.advance(0.5, p_command, 5e5) is (where != "seated")
-    counter = _Counter(motion.rk4_step)
-    monkeypatch.setattr(motion, "rk4_step", counter)
+    counter = _Counter(motion.rk4_embedded_step)  # the loop's RK4 step
+    monkeypatch.setattr(motion, "rk4_embedded_step", counter)
     t = model.t
     for _ in range(1000):
         assert model.advance(t + 0.01, p_command, 5e5) is False
@@ -50,6 +32,8 @@ def test_a_resting_model_integrates_nothing(monkeypatch, p_command, where):
     assert counter.calls == 0 and model.t == t
     assert model.advance(t + 0.01, p_command + 1.0, 5e5) is False  # new inputs: checked
     assert counter.calls == 0  # still at rest: the break-away test needs no RK4 step
+    model.advance(t + 0.03, 30e5 if where == "seated" else 1e5, 5e5)  # it moves: counted
+    assert counter.calls > 0
 
 
 def test_a_resting_fmu_integrates_nothing(valve_fmu, monkeypatch):
@@ -62,8 +46,8 @@ def test_a_resting_fmu_integrates_nothing(valve_fmu, monkeypatch):
             t += 0.01
         assert fmu.get("phase") == 3
         motion = sys.modules[fmu.package + ".valve_model.motion"]  # the FMU's own copy
-        counter = _Counter(motion.rk4_step)
-        monkeypatch.setattr(motion, "rk4_step", counter)
+        counter = _Counter(motion.rk4_embedded_step)  # the loop's RK4 step
+        monkeypatch.setattr(motion, "rk4_embedded_step", counter)
         for _ in range(1000):
             assert fmu.do_step(t, 0.01) == "OK"
             t += 0.01
