@@ -27,6 +27,15 @@ def stored_figures(stored):
     return objective.case_figures(params, reference_history(stored))[0]
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "issue 12 replaced the fixed RK4 step (with its oil-phase cap) by step control; the "
+    "stored calibration was fitted with the old integrator and is refitted in issue 14. "
+    "Measured shifts at the calibration's h = 1e-4 s and the default tolerance 3e-4 "
+    "(relative): duration_4mm -4.6e-8, duration_2mm -2.0e-6, rate_phase2_2mm -1.3e-5, "
+    "rate_phase2_4mm +4e-9, constancy_phase2_4mm -6e-8, table3_p_upstream_50 -5.9e-6, "
+    "table3_p_upstream_10 -9.6e-7, table3_rho_oil_10 +2.6e-7, table3_rho_oil_50 +1.8e-7; "
+    "the rest below 1e-7 or none (rate_end_phase1, no-oil and fully filled durations, "
+    "crack pressures)"))
 def test_stored_figures_are_what_the_model_gives(stored, stored_figures):
     for key in objective.TARGET_KEYS + TABLE_1_KEYS:
         assert stored_figures[key] == pytest.approx(stored["figures"][key], rel=1e-9), key
@@ -77,9 +86,9 @@ def test_example_csv_has_both_inputs_and_follows_the_history(stored):
 
 
 def test_default_step_agrees_with_the_papers_step_on_table_1(stored):
-    """The criterion of the default h: within 0.05 % of h = 5e-6 s on Table 1 (here with
-    the continuous command history and exact events; tests/test_cost.py checks every
-    figure of Tables 1, 2 and 4 as the FMU runs)."""
+    """Within 0.05 % of h = 5e-6 s on Table 1 at the defaults (here with the continuous
+    command history and exact events; tests/test_step_control.py checks every figure of
+    Tables 1, 2 and 4 as the FMU runs, to 5e-5)."""
     history = reference_history(stored)
     default = objective.case_figures(ValveParameters.reference(), history, rows=())[0]
     params = ValveParameters.reference().with_changes(h=5e-6)
@@ -90,7 +99,8 @@ def test_default_step_agrees_with_the_papers_step_on_table_1(stored):
 
 @pytest.mark.parametrize("h", [2e-4, 1e-3])
 def test_coarse_steps_stay_stable_in_the_stiff_oil_phase(stored, h):
-    """With a 2 mm orifice the oil damping is stiff; the step cap keeps RK4 stable."""
+    """With a 2 mm orifice the oil damping is stiff; the step control's stability bound
+    keeps RK4 stable."""
     history = reference_history(stored)
     params = ValveParameters.reference()
     for changes in ({"d_orifice": 2e-3}, {"x_air": 0.0}):

@@ -249,9 +249,9 @@ def test_any_step_size_matches_plain_model(valve_fmu, stop_time, step):
 
 @pytest.mark.parametrize("h, rel", [(None, 1e-4), (1e-5, 1e-7)])
 def test_step_sizes_agree_with_each_other(valve_fmu, h, rel):
-    """A communication step shorter than h shortens the RK4 steps, so results differ by the
-    integrator's error: within the default step's accuracy (1e-4, docs/internal-step.md)
-    at the default h, and far less at h = 1e-5 s."""
+    """A communication step shorter than the step control's step shortens the RK4 steps,
+    so results differ by the integrator's error: within 1e-4 at the default tolerance
+    (docs/step-control.md), and far less at h = 1e-5 s."""
     results = {}
     for step in (1e-4, 3.3e-5, 0.01, 0.05):
         traj = fmu_run.simulate(valve_fmu, HIGH_COMMAND, stop_time=0.05, output_interval=step,

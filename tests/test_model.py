@@ -357,12 +357,11 @@ def test_many_odd_advance_calls_equal_one_call(t_end):
         many.advance(t, rise, P_UP)
         assert many.t == t                      # the end time is the requested one exactly
     assert names(many) == names(one)
-    # Another schedule moves RK4's grid (and, in the oil phase, the grid the stiffness cap
-    # sets from the state): times and states move by the integrator's error. Allowed: a
-    # tenth of the accuracy the default step is chosen for (valve-step-study's 5e-4; event
-    # times relative to the time since the valve left its seat). Measured: 1.1e-6 when the
-    # oil reaches the orifice, 1.6e-5 at full stroke, x 1.3e-5 and v 1.1e-6 mid oil phase.
-    allowed = 0.1 * 5e-4
+    # Another schedule moves RK4's grid (the step control chooses each step from the
+    # state): times and states move by the integrator's error. Allowed: 5e-5 (event times
+    # relative to the time since the valve left its seat), the Tables' criterion of the
+    # step control's accuracy study (docs/step-control.md).
+    allowed = 5e-5
     opened = one.event_time("left_seat")
     assert times(many)[0] == pytest.approx(opened, abs=1e-15)
     for a, b in zip(times(many)[1:], times(one)[1:]):

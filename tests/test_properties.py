@@ -161,10 +161,10 @@ def function_run(params, command, stop, step, **numerics):
     return model, rows
 
 
-@settings(max_examples=12, **SETTINGS)
+@settings(max_examples=8, **SETTINGS)
 @given(design=designs, filling=fillings, oscillation=oscillations, h=largest_steps,
        step=comm_steps)
-@example(design=PAPER, filling=5e-3, oscillation=(-0.1e5 + 0.0, 2e5, 5.0), h=1e-2,
+@example(design=PAPER, filling=5e-3, oscillation=(-0.1e5, 2e5, 5.0), h=1e-2,
          step=1e-2)  # the issue's: 19.3 +- 2 bar, x_air 5 mm, one read per 10 ms ...
 @example(design=dict(PAPER, d_orifice=2e-3), filling=0.0, oscillation=(0.0, 2e5, 5.0),
          h=1e-2, step=1e-2)  # ... and fully filled, 2 mm

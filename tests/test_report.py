@@ -138,11 +138,13 @@ def test_c_oil_and_the_cap_estimate_come_from_the_model(quick_report):
     params = ValveParameters.reference(data["calibration"]).with_changes(**CASES["4mm"])
     assert study["c_oil"] == params.c_oil  # the model's property, not a second derivation
     # the estimate: the model's ratio 2 c s h / m at its limit for s = the largest speed
-    from valve_model.motion import STIFFNESS_LIMIT
+    from valve_model.integrator import RK4_REAL_LIMIT
+    from valve_model.motion import STABILITY_MARGIN
+    bound = STABILITY_MARGIN * RK4_REAL_LIMIT
     assert study["h_cap_estimate"] == pytest.approx(
-        STIFFNESS_LIMIT * params.m / (2.0 * params.c_oil * study["v_max_oil"]), rel=1e-12)
+        bound * params.m / (2.0 * params.c_oil * study["v_max_oil"]), rel=1e-12)
     markdown = (quick_report / "report.md").read_text(encoding="utf-8")
-    assert f"2 c s h / m > {STIFFNESS_LIMIT:g}, s = max(|v|, sqrt(|F| / c))" in markdown
+    assert f"2 c s h / m > {bound:.4g}, s = max(|v|, sqrt(|F| / c))" in markdown
     assert f"step cap acts above h = {study['h_cap_estimate']:.2e} s (estimated)" in markdown
     assert f"| `c_oil` | {params.c_oil:.6g} (2 mm: " in markdown
 

@@ -22,9 +22,10 @@ from valve_model.parameters import spring_precompression_for_crack
 
 P_INITIAL = 1.0e5  # Pa absolute: the command chamber starts at ambient (t = 0)
 TABLE_END = 1.5  # s: the frozen chamber history is computed to here, held after
-#: s, the internal RK4 step of every calibration run: every figure within 6e-6 of the
-#: paper's h = 5e-6 s (docs/internal-step.md; measured on the calibration's own figures,
-#: Table 3's percentages included), at a fifth of the cost of 1e-5 s.
+#: s, the largest internal RK4 step of every calibration run (the step control chooses
+#: the steps below it at the default tolerance, docs/step-control.md). Chosen when the
+#: step was fixed: every figure within 6e-6 of the paper's h = 5e-6 s, measured on the
+#: calibration's own figures, Table 3's percentages included.
 CALIBRATION_STEP = 1e-4
 TABLE_TOLERANCE = 20.0  # Pa: largest error of the frozen table's linear interpolation
 

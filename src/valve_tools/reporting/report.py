@@ -136,16 +136,27 @@ def model_parameters(params):
 
 
 def _stiffness_limit():
-    from valve_model.motion import STIFFNESS_LIMIT
-    return STIFFNESS_LIMIT
+    """The bound a proposed oil-phase step keeps on 2 c s h / m: STABILITY_MARGIN times
+    RK4's real stability limit (``valve_model.motion``)."""
+    from valve_model.integrator import RK4_REAL_LIMIT
+    from valve_model.motion import STABILITY_MARGIN
+    return STABILITY_MARGIN * RK4_REAL_LIMIT
+
+
+def _loosest_tolerance():
+    """The step control's loosest tolerance: the step study runs at it, so that h decides
+    wherever the error estimate allows, as in the paper's fixed-step Fig. 7."""
+    from valve_model import TOLERANCE_RANGE
+    return TOLERANCE_RANGE[1]
 
 
 def cap_onset_estimate(traj):
     """An *estimate*, for display, of the internal step h (s) above which the model's
     oil-phase step cap acts in this run; None without an oil phase.
 
-    The cap is the model's rule (``valve_model.motion``): an oil-phase step h is shortened
-    where 2 c s h / m > STIFFNESS_LIMIT, s = max(|v|, sqrt(|F| / c)), F the net force. The
+    The cap is the model's stability bound (``valve_model.motion``): an oil-phase step h is
+    shortened where 2 c s h / m > STABILITY_MARGIN RK4_REAL_LIMIT, s = max(|v|,
+    sqrt(|F| / c)), F the net force. The
     estimate is the h at which that ratio reaches the limit for s = the largest *sampled*
     oil-phase speed, with m and
     c = c_oil from ``ValveParameters``. It ignores the force term, which can exceed |v|
@@ -265,7 +276,7 @@ def step_study(fmu, command_csv, settings, ref_traj, log=_log):
     ref = measure_opening(ref_traj)
     t_last = ref.t_full if ref.t_full is not None else settings.stop_time
     stop = math.ceil((t_last + 0.02) / comm - 1e-9) * comm
-    base = dict(CASES["4mm"])
+    base = dict(CASES["4mm"], tolerance=_loosest_tolerance())
     rows = []
     started = time.perf_counter()
     for n, h in zip(settings.study_divisions, settings.study_steps):
@@ -960,6 +971,10 @@ def _step_section(doc, ctx):
     doc.heading(2, "Step-size study (paper Fig. 7)")
     comm = study["comm_step"]
     doc.para(f"The 4 mm case was run through the FMU with the start value `h` = {comm:g} s / n "
+             f"at the step control's loosest tolerance, {_loosest_tolerance():g}, so that h "
+             f"is the step wherever the error estimate allows it, as in the paper's fixed "
+             f"step (docs/step-control.md: at the default tolerance the step control "
+             f"chooses the steps, and h is only their upper bound) "
              f"for n = 1 to {study['rows'][-1]['n']} (about a factor 2^(1/2) apart, integers so "
              f"that every communication step is exactly n RK4 steps), i.e. h from "
              f"{_sci(study['h'][0])} s down to {_sci(study['h'][-1])} s, at a communication "
@@ -1015,12 +1030,12 @@ def _step_section(doc, ctx):
     cap = study["h_cap_estimate"]
     doc.para("What limits the observed order:")
     doc.bullets([
-        f"**The oil-phase step cap (from above).** The model's rule "
+        f"**The oil-phase step cap (from above).** The step control's stability bound "
         f"(`fmu_src/valve_model/motion.py`): an oil-phase step h is shortened where "
-        f"2 c s h / m > {_stiffness_limit():g}, s = max(|v|, sqrt(|F| / c)) with F the net "
-        f"force, so that |h da/dv| stays inside RK4's stability interval (which ends at "
-        f"2.785; the force term caps the first step after the velocity reset, from v = 0, "
-        f"too). An estimate of where it starts to act: that ratio reaches the limit for "
+        f"2 c s h / m > {_stiffness_limit():.4g}, s = max(|v|, sqrt(|F| / c)) with F the net "
+        f"force, and redone where its end state puts 2 c |v| h / m beyond 2.785, RK4's "
+        f"stability interval (the force term caps the first step after the velocity reset, "
+        f"from v = 0, too). An estimate of where it starts to act: that ratio reaches the limit for "
         f"c = c_oil = {study['c_oil']:.4g} N s2/m2 (the model's "
         f"`ValveParameters.c_oil`), m = {study['mass']:.4g} kg and s = the largest sampled "
         f"phase-2 speed {_num(study['v_max_oil'], '.4f')} m/s at h_cap ~ {_sci(cap)} s; "
