@@ -27,10 +27,10 @@ PORT_DIAMETER = 0.170  # m, paper Fig. 1c (D_in = D_out)
 STANDARD_UPSTREAM_PRESSURE = 5.0e5  # Pa absolute, paper's standard reference
 STANDARD_AMBIENT_PRESSURE = 1.0e5  # Pa absolute (downstream and chamber 3), paper
 CRACK_PRESSURE_GAUGE = 18.32e5  # Pa gauge, paper Table 1 (simulation)
-#: s, the default largest internal RK4 step. The error control chooses the steps below it
-#: (in the air phase about 3e-4 s at the default tolerance); it is also the stride at which
-#: a poppet at rest under a command history (a function of time) is checked for break-away
-#: between the events it finds exactly (docs/step-control.md).
+#: s, the default largest internal RK4 step. The step control chooses the steps below it
+#: (the accuracy study finds no difference between 1e-3 s and 1e-2 s); it is also the
+#: stride at which a poppet at rest under a command history (a function of time) is
+#: checked for break-away between the events it finds exactly (docs/step-control.md).
 DEFAULT_INTERNAL_STEP = 2e-3
 #: The relative tolerances the step control supports: below, round-off competes with the
 #: error estimate; above, the estimate no longer describes the error.
