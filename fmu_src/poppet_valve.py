@@ -39,6 +39,11 @@ call as that call's status (and keeps FMI 2.0's state machine):
 - ``fmi2Discard``: an input that is not finite or outside its range, at ``fmi2SetReal``
   (FMI 2.0, section 2.1.3): the value is not taken, and the next ``doStep`` is refused
   with fmi2Error until a valid value is set.
+- ``fmi2Warning`` (the value is taken, the run goes on): liquid inventory set while the
+  poppet is not seated (it waits for the seat); an input pressure below 0.1 bar absolute or
+  below ``p_vapour`` (bar entered as Pa, gauge as absolute: once per input,
+  ``valve_model.parameters.pressure_mistake``); ``x_air`` longer than ``x_stroke`` (it
+  runs as the no-oil case, ``liquid_never_reaches``).
 
 Messages carry the categories declared in ``log_categories``: ``logEvents`` (status OK)
 reports the valve's events with their times; the others are named after their status.
@@ -69,13 +74,13 @@ try:  # never raise while pythonfmu's binary loads this module: that crashes the
     if __package__:  # inside the FMU: the model bundled beside this module
         from .valve_model import (CALCULATED, EVENT_DESCRIPTIONS, INPUT_SPECS, INVENTORY,
                                   OUTPUT_SPECS, SEATED, SPECS, STANDARD_UPSTREAM_PRESSURE,
-                                  ValveModel, ValveParameters, load_calibration,
-                                  reference_history)
+                                  ValveModel, ValveParameters, liquid_never_reaches,
+                                  load_calibration, pressure_mistake, reference_history)
     else:  # the source tree
         from valve_model import (CALCULATED, EVENT_DESCRIPTIONS, INPUT_SPECS, INVENTORY,
                                  OUTPUT_SPECS, SEATED, SPECS, STANDARD_UPSTREAM_PRESSURE,
-                                 ValveModel, ValveParameters, load_calibration,
-                                 reference_history)
+                                 ValveModel, ValveParameters, liquid_never_reaches,
+                                 load_calibration, pressure_mistake, reference_history)
     # This build's defaults and reference command history, read once: its extraction
     # folder may be deleted later while the process keeps the module.
     _CALIBRATION = load_calibration()
@@ -125,6 +130,7 @@ class PoppetValve(Fmi2Slave):
                         "p_upstream": STANDARD_UPSTREAM_PRESSURE if _DEFAULTS else math.nan}
         self._command_set = False  # the host has set p_command: only its value counts
         self._refused = {}  # input name -> why its last value was refused
+        self._warned = set()  # inputs already warned of an implausibly low pressure
         self._readout = None  # the outputs, computed when first read after a change
         self._held = None     # (p_command, p_upstream) applied at the end of the last step
         self._start_time = 0.0
@@ -221,6 +227,8 @@ class PoppetValve(Fmi2Slave):
             except ValueError as exc:
                 self._refuse(f"invalid parameter: {exc} (it stays {present!r} {spec.unit})")
                 return
+            if name in ("x_air", "x_stroke"):
+                self._note_no_liquid(dict(self._params, **self._pending, **{name: new}))
             if model is not None and name in INVENTORY and model.phase != SEATED:
                 self._pending[name] = new
                 self.log(f"{name} = {new!r} {spec.unit} set while the poppet is not seated (x = "
@@ -250,7 +258,25 @@ class PoppetValve(Fmi2Slave):
                 self._refused.pop(name, None)
                 if self._model is None:
                     self._readout = None  # initialization: the outputs follow the inputs
+                self._note_low_pressure(name)
         return setter
+
+    def _note_low_pressure(self, name):
+        """fmi2Warning, once per input, for a pressure that is almost surely a unit mistake."""
+        if name in self._warned:
+            return
+        note = pressure_mistake(name, self._inputs[name], self._params["p_vapour"],
+                                self._params["p_ambient"])
+        if note:
+            self._warned.add(name)
+            self.log(note, Fmi2Status.warning)
+
+    def _note_no_liquid(self, params):
+        """fmi2Warning when x_air or x_stroke is set so that the liquid never reaches the
+        orifice (accepted: the valve runs as the no-oil case)."""
+        note = liquid_never_reaches(params["x_air"], params["x_stroke"])
+        if note:
+            self.log(note, Fmi2Status.warning)
 
     def _read_only_setter(self, name):
         self = weakref.proxy(self)  # no reference cycle: pythonfmu frees an instance at once

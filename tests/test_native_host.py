@@ -227,6 +227,25 @@ def test_the_status_table_through_the_c_host(host, fmu_folder):
     assert logs(proc.stdout, "OK")[0].startswith("OK logEvents t = 0 s: left the seat")
 
 
+def test_the_warnings_of_the_traps_are_the_calls_status_in_the_c_host(host, fmu_folder):
+    """An input pressure in bar where Pa is due warns (fmi2Warning) from the fmi2SetReal that
+    set it, once per input, and the run goes on; an air column longer than the stroke too."""
+    _, library, _, vrs = fmu_folder
+    script = [instantiate(fmu_folder), "setup 0", "enter", "exit",
+              f"set_real {vrs['p_command']} 19.32", f"set_real {vrs['p_command']} 19.32",
+              f"set_real {vrs['p_upstream']} 5", "step 0 0.01",
+              f"set_real {vrs['p_command']} 3e6", "step 0.01 0.01",
+              f"set_real {vrs['x_air']} 0.04", "free"]
+    proc = run_host(host, library, script)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert statuses(proc.stdout, "set_real") == ["WARNING", "OK", "WARNING", "OK", "WARNING"]
+    assert statuses(proc.stdout, "step") == ["OK", "OK"]
+    warnings = logs(proc.stdout, "WARNING")
+    assert "p_command = 19.32 Pa (absolute) is below 0.1 bar absolute" in warnings[0]
+    assert "p_upstream = 5 Pa (absolute)" in warnings[1]
+    assert "runs as the no-oil case" in warnings[2]
+
+
 # --- the process -----------------------------------------------------------------------------
 @pytest.mark.parametrize("free", [True, False])
 def test_the_host_exits_cleanly(host, fmu_folder, free):

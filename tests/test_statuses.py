@@ -137,6 +137,64 @@ def test_a_bad_input_is_discarded_at_set_real_and_the_step_refused(valve_fmu, ba
         assert fmu.do_step(1e-3, 1e-3) == "OK"
 
 
+@pytest.mark.parametrize("name, value, mistake", [
+    ("p_command", 19.32, "19.32 bar is 1.932e+06 Pa"),   # bar entered as Pa
+    ("p_upstream", 0.0, "A gauge pressure entered as absolute"),  # 0 gauge as absolute
+    ("p_command", 1.5e3, "Bar entered as Pa"),           # below p_vapour (2 kPa) too
+])
+def test_an_implausibly_low_input_pressure_warns_once_and_the_run_goes_on(valve_fmu, name,
+                                                                         value, mistake):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(p_command=HIGH_COMMAND) == "OK" and fmu.messages == []
+        assert fmu.set(**{name: value}) == "OK"  # fmi2Warning: fmpy passes it as OK
+        [(status, text)] = fmu.messages
+        assert status == "WARNING" and f"{name} = {value:g} Pa (absolute) is below" in text
+        assert mistake in text and "the run goes on" in text
+        assert fmu.get(name) == value  # taken
+        assert fmu.do_step(0.0, 1e-3) == "OK"
+        assert fmu.set(**{name: value / 2}) == "OK" and len(errors(fmu, "WARNING")) == 1  # once
+        other = "p_upstream" if name == "p_command" else "p_command"
+        assert fmu.set(**{other: 5e3}) == "OK" and len(errors(fmu, "WARNING")) == 2  # per input
+        assert fmu.do_step(1e-3, 1e-3) == "OK"
+        assert fmu.get("p_command_applied") == fmu.get("p_command")
+
+
+def test_plausible_input_pressures_raise_no_warning(valve_fmu):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(p_command=1e5, p_upstream=5e5) == "OK"
+        for value in (1e4, 2e5, 19.32e5, 75e5):
+            assert fmu.set(p_command=value, p_upstream=value) == "OK"
+        assert fmu.do_step(0.0, 1e-3) == "OK" and fmu.messages == []
+
+
+def test_an_air_column_longer_than_the_stroke_runs_as_no_oil_and_says_so(valve_fmu):
+    def opening(**start):
+        with FmuInstance(valve_fmu) as fmu:
+            assert fmu.call("setupExperiment", None, 0.0, None) == "OK"
+            assert fmu.set(**start) == "OK"
+            notes = [text for status, text in fmu.messages if status == "WARNING"]
+            assert fmu.call("enterInitializationMode") == "OK"
+            assert fmu.call("exitInitializationMode") == "OK"
+            assert fmu.set(p_command=HIGH_COMMAND) == "OK"
+            t = 0.0
+            while fmu.get("phase") != 3:
+                assert fmu.do_step(t, 1e-4) == "OK"
+                t += 1e-4
+            return notes, fmu.get("t_full"), fmu.get("t_oil")
+
+    [note], t_full, t_oil = opening(x_air=0.04)
+    assert "x_air = 40 mm is longer than the stroke x_stroke = 30 mm" in note
+    assert "runs as the no-oil case" in note and "Accepted" in note
+    assert opening(x_air=0.03) == ([], t_full, t_oil) and t_oil == -1.0  # no oil, no note
+    # a stroke set shorter than the air column says the same; a longer one is quiet again
+    [note], _, _ = opening(x_stroke=0.01)
+    assert "x_air = 15 mm is longer than the stroke x_stroke = 10 mm" in note
+    with FmuInstance(valve_fmu) as fmu:  # tunable while seated: said at the set after init
+        assert fmu.initialize() == "OK"
+        assert fmu.set(x_air=0.05) == "OK" and "runs as the no-oil case" in fmu.messages[-1][1]
+        assert fmu.get("x_air") == 0.05
+
+
 @pytest.mark.parametrize("start, step, expected", [
     (0.5, 1e-3, "but the FMU is at t = 0.001 s"),
     (1e-3, 0.0, "is not a finite, positive step"),

@@ -13,15 +13,16 @@ from .motion import (AIR_PHASE, EVENT_DESCRIPTIONS, FULL_STROKE, FULLY_OPEN, LEF
                      OIL_PHASE, OIL_REACHED, PHASE_NAMES, SEATED, ValveModel)
 from .parameters import (CALCULATED, CRACK_PRESSURE_GAUGE, DEFAULT_INTERNAL_STEP, INPUT_SPECS,
                          INVENTORY, OUTPUT_SPECS, SPECS, STANDARD_AMBIENT_PRESSURE,
-                         STANDARD_UPSTREAM_PRESSURE, ValveParameters, load_calibration,
-                         oil_damping_coefficient, spring_precompression_for_crack)
+                         STANDARD_UPSTREAM_PRESSURE, ValveParameters, liquid_never_reaches,
+                         load_calibration, oil_damping_coefficient, pressure_mistake,
+                         spring_precompression_for_crack)
 
 __all__ = [
     "AIR_PHASE", "CALCULATED", "CRACK_PRESSURE_GAUGE", "DEFAULT_INTERNAL_STEP",
     "EVENT_DESCRIPTIONS", "FULLY_OPEN", "FULL_STROKE", "FirstOrderRise", "INPUT_SPECS",
     "INVENTORY", "LEFT_SEAT", "OIL_PHASE", "OIL_REACHED", "OUTPUT_SPECS", "PHASE_NAMES",
     "SEATED", "SPECS", "STANDARD_AMBIENT_PRESSURE", "STANDARD_UPSTREAM_PRESSURE",
-    "ValveModel", "ValveParameters", "find_root", "load_calibration",
-    "oil_damping_coefficient", "reference_history", "rk4_step",
+    "ValveModel", "ValveParameters", "find_root", "liquid_never_reaches", "load_calibration",
+    "oil_damping_coefficient", "pressure_mistake", "reference_history", "rk4_step",
     "spring_precompression_for_crack",
 ]

@@ -249,6 +249,56 @@ OUTPUT_SPECS = {spec.name: spec for spec in (
 )}
 
 
+#: Pa absolute: an input pressure below 0.1 bar absolute is almost surely a unit mistake
+#: (bar entered as Pa, or a gauge pressure entered as absolute); see ``pressure_mistake``.
+IMPLAUSIBLE_PRESSURE = 1e4
+
+
+def pressure_mistake(name, value, p_vapour, p_ambient):
+    """What is wrong with an absolute input pressure that is implausibly low, or None.
+
+    Below 0.1 bar absolute (``IMPLAUSIBLE_PRESSURE``) or below ``p_vapour`` a pressure is
+    almost surely a unit mistake; the FMU takes the value and warns (fmi2Warning) once per
+    input.
+
+    >>> pressure_mistake("p_command", 19.32e5, 2e3, 1e5) is None
+    True
+    >>> print(pressure_mistake("p_command", 19.32, 2e3, 1e5))  # doctest: +NORMALIZE_WHITESPACE
+    p_command = 19.32 Pa (absolute) is below 0.1 bar absolute (10000 Pa): inputs are absolute
+    pressures in Pa. Bar entered as Pa? 19.32 bar is 1.932e+06 Pa. A gauge pressure entered as
+    absolute? Add the ambient pressure (100000 Pa). The value is taken and the run goes on
+    (said once for this input).
+    """
+    limit, what = IMPLAUSIBLE_PRESSURE, "0.1 bar absolute"
+    if p_vapour > limit:
+        limit, what = p_vapour, "p_vapour"
+    if value >= limit:
+        return None
+    return (f"{name} = {value:g} Pa (absolute) is below {what} ({limit:g} Pa): inputs are "
+            f"absolute pressures in Pa. Bar entered as Pa? {value:g} bar is {value * 1e5:.4g} "
+            f"Pa. A gauge pressure entered as absolute? Add the ambient pressure "
+            f"({p_ambient:g} Pa). The value is taken and the run goes on (said once for "
+            f"this input).")
+
+
+def liquid_never_reaches(x_air, x_stroke):
+    """A note if the air column is longer than the stroke, else None: the liquid then never
+    reaches the orifice and the valve opens as with no oil (x_air = x_stroke says so
+    without a note).
+
+    >>> liquid_never_reaches(0.015, 0.03) is None and liquid_never_reaches(0.03, 0.03) is None
+    True
+    >>> print(liquid_never_reaches(0.04, 0.03))  # doctest: +NORMALIZE_WHITESPACE
+    x_air = 40 mm is longer than the stroke x_stroke = 30 mm: the liquid never reaches the
+    orifice, and the valve runs as the no-oil case (the same as x_air = x_stroke). Accepted.
+    """
+    if x_air <= x_stroke:
+        return None
+    return (f"x_air = {x_air * 1e3:g} mm is longer than the stroke x_stroke = "
+            f"{x_stroke * 1e3:g} mm: the liquid never reaches the orifice, and the valve runs "
+            f"as the no-oil case (the same as x_air = x_stroke). Accepted.")
+
+
 def load_calibration(path=CALIBRATION_FILE):
     """The identified quantities and the reference command-pressure curve (a dict)."""
     with open(path, encoding="utf-8") as stream:

@@ -37,6 +37,10 @@ STATUS_TABLE = (
     Row("liquid inventory (x_air, oil_thickness, layer2_thickness) set while the poppet is "
         "not seated", "fmi2SetReal", "fmi2Warning", "the value waits and takes effect when "
         "the poppet is next seated"),
+    Row("x_air longer than x_stroke: the liquid never reaches the orifice (x_air = x_stroke "
+        "is the no-oil case without a note)", "fmi2SetReal (of x_air or x_stroke)",
+        "fmi2Warning", "the value is taken: the valve runs as the no-oil case, and the "
+        "message says so"),
     Row("a fixed parameter set to a new value after initialization (its present value is "
         "accepted; d_orifice and the liquid inventory are tunable)", "fmi2SetReal",
         "fmi2Error", f"the value is not taken; {ERROR_STATE}"),
@@ -45,6 +49,10 @@ STATUS_TABLE = (
     Row("an input that is not a finite number within its [min, max]", "fmi2SetReal",
         "fmi2Discard", "the value is not taken; the instance goes on, and its next "
         "fmi2DoStep is refused until a valid value is set"),
+    Row("an input pressure (p_command, p_upstream) below 0.1 bar absolute or below p_vapour: "
+        "almost surely bar entered as Pa, or gauge as absolute", "fmi2SetReal (the first "
+        "such value of each input)", "fmi2Warning", "the value is taken and the run goes on; "
+        "the message names the value and the likely mistake"),
     Row("a step while an input's last value was refused", "fmi2DoStep", "fmi2Error",
         f"nothing is computed; {ERROR_STATE}"),
     Row("a step from a time that is not the FMU's time (relative 1e-9)", "fmi2DoStep",
