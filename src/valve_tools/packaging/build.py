@@ -29,6 +29,7 @@ import tempfile
 import warnings
 import xml.etree.ElementTree as ET
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 
 from valve_tools.running import bundle
@@ -54,12 +55,13 @@ FmuBuilder.build_FMU(args["script"], dest=args["dest"], project_files=args["proj
 _SLAVE_MODULE = '''"""The module pythonfmu loads for this FMU (resources/slavemodule.txt names it).
 
 The slave class lives in the package {package}, named after the sources it was built from:
-Python caches modules by name, and this keeps other valve FMUs in the same process apart.
+Python caches modules by name, and this keeps other FMUs of this project in the same
+process apart.
 Importing the class, rather than defining it here, also stops pythonfmu from creating a new
 class (and leaking it) at every fmi2Instantiate.
 """
 
-from {package}.poppet_valve import PoppetValve  # noqa: F401
+from {package}.{module} import {cls}  # noqa: F401
 
 # pythonfmu 0.7.0's binary runs this module's code again at every fmi2Instantiate, in this
 # module's namespace, and then releases one reference to that namespace too many
@@ -68,7 +70,7 @@ from {package}.poppet_valve import PoppetValve  # noqa: F401
 globals().setdefault("_NAMESPACE_REFERENCES", []).append(globals())
 '''
 
-_PACKAGE_INIT = '''"""The valve FMU's Python code: the adapter (poppet_valve) and the model (valve_model)."""
+_PACKAGE_INIT = '''"""The FMU's Python code: the adapter ({module}) and the model ({model})."""
 '''
 
 
@@ -80,40 +82,65 @@ class NoFrontWarning(UserWarning):
     """The FMU was built without its native front (no C compiler)."""
 
 
-def _sources(fmu_src):
+@dataclass(frozen=True)
+class Recipe:
+    """What goes into one of this project's pythonfmu FMUs, from ``fmu_src``: the adapter
+    module ``script`` defining the slave class ``slave_class`` (pythonfmu's modelIdentifier),
+    the model package ``model`` with the data files it ``needs``, bundled as the package
+    ``<prefix><digest of the sources>``."""
+
+    script: str
+    slave_class: str
+    model: str
+    prefix: str
+    needs: tuple = ()
+
+    @property
+    def module(self):
+        return self.script[:-3] if self.script.endswith(".py") else self.script
+
+
+VALVE = Recipe(SLAVE_SCRIPT, MODEL_IDENTIFIER, MODEL_PACKAGE, bundle.PACKAGE_PREFIX,
+               needs=(bundle.CALIBRATION[-1],))
+
+
+def _sources(fmu_src, recipe=VALVE):
     """(relative path, file) of every source bundled into the FMU, sorted."""
-    script, package = fmu_src / SLAVE_SCRIPT, fmu_src / MODEL_PACKAGE
-    for path in (script, package / "__init__.py", package / "reference_calibration.json"):
+    script, package = fmu_src / recipe.script, fmu_src / recipe.model
+    for path in (script, package / "__init__.py", *(package / n for n in recipe.needs)):
         if not path.is_file():
             raise BuildError(f"{path} not found (expected the project's fmu_src folder)")
-    files = [(SLAVE_SCRIPT, script)]
+    files = [(recipe.script, script)]
     for path in sorted(package.rglob("*")):
         parts = path.relative_to(package).parts
         if path.is_file() and not any(p == "__pycache__" or p.startswith(".") for p in parts) \
                 and path.suffix not in (".pyc", ".pyo"):
-            files.append(("/".join((MODEL_PACKAGE,) + parts), path))
+            files.append(("/".join((recipe.model,) + parts), path))
     return files
 
 
-def bundle_package(fmu_src=FMU_SRC):
+def bundle_package(fmu_src=FMU_SRC, recipe=VALVE):
     """The package name the FMU built from ``fmu_src`` gets: a digest of its sources."""
     digest = hashlib.sha256()
-    for relative, path in _sources(Path(fmu_src)):
+    for relative, path in _sources(Path(fmu_src), recipe):
         digest.update(relative.encode() + b"\0" + path.read_bytes() + b"\0")
-    return bundle.PACKAGE_PREFIX + digest.hexdigest()[:12]
+    return recipe.prefix + digest.hexdigest()[:12]
 
 
-def _stage(stage_dir, fmu_src):
-    """Write the slave module and the bundle package into ``stage_dir``."""
-    package = bundle_package(fmu_src)
+def stage(stage_dir, fmu_src, recipe=VALVE):
+    """Write the slave module and the bundle package into ``stage_dir``: (slave module,
+    package folder, package name)."""
+    package = bundle_package(fmu_src, recipe)
     package_dir = stage_dir / package
-    for relative, path in _sources(fmu_src):
+    for relative, path in _sources(fmu_src, recipe):
         target = package_dir / relative
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(path, target)
-    (package_dir / "__init__.py").write_text(_PACKAGE_INIT, encoding="utf-8")
+    (package_dir / "__init__.py").write_text(
+        _PACKAGE_INIT.format(module=recipe.module, model=recipe.model), encoding="utf-8")
     script = stage_dir / f"{bundle.slave_module(package)}.py"
-    script.write_text(_SLAVE_MODULE.format(package=package), encoding="utf-8")
+    script.write_text(_SLAVE_MODULE.format(package=package, module=recipe.module,
+                                           cls=recipe.slave_class), encoding="utf-8")
     return script, package_dir, package
 
 
@@ -135,7 +162,7 @@ def _check_contents(fmu_path, package, with_front):
         raise BuildError(f"{fmu_path} contains caches: {stray}")
 
 
-def _repack(source, target, members):
+def repack(source, target, members):
     """Copy the zip ``source`` to ``target`` with ``members`` (name -> bytes) replaced/added."""
     with zipfile.ZipFile(source) as src, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
         for item in src.infolist():
@@ -147,7 +174,7 @@ def _repack(source, target, members):
             dst.writestr(info, data, compress_type=zipfile.ZIP_DEFLATED)
 
 
-def _front(guid, tmp, pythonfmu_binary):
+def front_members(guid, tmp, pythonfmu_binary, model_identifier=MODEL_IDENTIFIER):
     """Members that put the front in front of pythonfmu's binary, or {} (with a warning)."""
     try:
         library = native.compile_front(guid, tmp / "front.so")
@@ -160,7 +187,40 @@ def _front(guid, tmp, pythonfmu_binary):
             f"statuses, and log messages are not escaped for printf-style loggers. Install "
             f"a C compiler (or set CC) and build again."), stacklevel=3)
         return {}
-    return {LINUX_BINARY: library.read_bytes(), INNER_BINARY: pythonfmu_binary}
+    return {f"binaries/linux64/{model_identifier}.so": library.read_bytes(),
+            INNER_BINARY: pythonfmu_binary}
+
+
+def run_pythonfmu(script, project_files, built, cwd):
+    """pythonfmu's builder on ``script`` with ``project_files``, in a separate Python process
+    (the builder imports the slave; ``cwd``, the staging folder, is on its ``sys.path``)."""
+    args = {"script": str(script), "dest": str(built),
+            "project_files": [str(path) for path in project_files]}
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+    proc = subprocess.run([sys.executable, "-c", _BUILD_SCRIPT, json.dumps(args)],
+                          cwd=cwd, env=env, capture_output=True, text=True)
+    if proc.returncode != 0 or not Path(built).is_file():
+        raise BuildError(f"pythonfmu build failed (exit {proc.returncode}):\n"
+                         f"{proc.stdout}{proc.stderr}")
+
+
+def install(packed, output_path, validate):
+    """Move the finished FMU ``packed`` to ``output_path``, after ``fmpy validate``."""
+    if validate:
+        from fmpy.validation import validate_fmu
+        problems = validate_fmu(str(packed))
+        if problems:
+            raise BuildError("fmpy validate reports:\n" + "\n".join(problems))
+    shutil.move(str(packed), str(output_path))
+
+
+def fmu_output_path(output_path):
+    """``output_path`` resolved, its folder made; BuildError unless it ends in .fmu."""
+    output_path = Path(output_path).resolve()
+    if output_path.suffix != ".fmu":
+        raise BuildError(f"{output_path}: the FMU file name must end in .fmu")
+    output_path.parent.mkdir(parents=True, exist_ok=True)
+    return output_path
 
 
 def build_fmu(output_path="valve.fmu", validate=True, fmu_src=FMU_SRC) -> Path:
@@ -170,40 +230,26 @@ def build_fmu(output_path="valve.fmu", validate=True, fmu_src=FMU_SRC) -> Path:
     """
     from valve_tools.packaging.fmu_documentation import render_documentation
 
-    output_path = Path(output_path).resolve()
-    if output_path.suffix != ".fmu":
-        raise BuildError(f"{output_path}: the FMU file name must end in .fmu")
-    output_path.parent.mkdir(parents=True, exist_ok=True)
+    output_path = fmu_output_path(output_path)
     with tempfile.TemporaryDirectory(prefix="valve_fmu_build_") as tmp:
         tmp = Path(tmp)
-        stage = tmp / "stage"
-        stage.mkdir()
-        script, package_dir, package = _stage(stage, Path(fmu_src))
+        staging = tmp / "stage"
+        staging.mkdir()
+        script, package_dir, package = stage(staging, Path(fmu_src))
         built = tmp / f"{MODEL_IDENTIFIER}.fmu"
-        args = {"script": str(script), "dest": str(built), "project_files": [str(package_dir)]}
-        env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
-        proc = subprocess.run([sys.executable, "-c", _BUILD_SCRIPT, json.dumps(args)],
-                              cwd=stage, env=env, capture_output=True, text=True)
-        if proc.returncode != 0 or not built.is_file():
-            raise BuildError(f"pythonfmu build failed (exit {proc.returncode}):\n"
-                             f"{proc.stdout}{proc.stderr}")
+        run_pythonfmu(script, [package_dir], built, cwd=staging)
         with zipfile.ZipFile(built) as archive:
             description = complete_model_description(archive.read("modelDescription.xml"))
             pythonfmu_binary = archive.read(LINUX_BINARY)
         guid = ET.fromstring(description).get("guid")
         members = {"modelDescription.xml": description}
-        members.update(_front(guid, tmp, pythonfmu_binary))
+        members.update(front_members(guid, tmp, pythonfmu_binary))
         members[DOCUMENTATION] = render_documentation(description,
                                                       with_front=LINUX_BINARY in members)
         packed = tmp / "packed.fmu"
-        _repack(built, packed, members)
+        repack(built, packed, members)
         _check_contents(packed, package, with_front=INNER_BINARY in members)
-        if validate:
-            from fmpy.validation import validate_fmu
-            problems = validate_fmu(str(packed))
-            if problems:
-                raise BuildError("fmpy validate reports:\n" + "\n".join(problems))
-        shutil.move(str(packed), str(output_path))
+        install(packed, output_path, validate)
     return output_path
 
 

@@ -15,11 +15,13 @@ only. This module adds what an FMI 2.0 importer expects and ``fmpy validate`` ch
 The FMU's binaries never read ``modelDescription.xml``, so completing it after pythonfmu's
 build is safe (``valve_tools.packaging.build`` does it). Variables are matched by name, so the order in
 which the slave registers them does not matter.
+
+What is known of the variables comes from a ``Catalogue``: ``valve_catalogue()`` for the
+valve; the feed system's tank FMU (``valve_tools.packaging.tank_build``) has its own.
 """
 
 import xml.etree.ElementTree as ET
-
-from valve_model import CALCULATED, INPUT_SPECS, OUTPUT_SPECS, SPECS, ValveParameters
+from dataclasses import dataclass, field
 
 #: name -> (base-unit exponents, {display unit: factor}); value_display = factor * value_SI
 UNITS = {
@@ -39,6 +41,13 @@ UNITS = {
     "N.s2/m2": ({"kg": 1, "m": -1}, {}),
     "1": ({}, {}),
 }
+#: Units of the feed system's tank FMU that the valve does not use.
+GAS_UNITS = {
+    "m3": ({"m": 3}, {"l": 1e3}),
+    "K": ({"K": 1}, {}),
+    "kg/s": ({"kg": 1, "s": -1}, {}),
+    "J/(kg.K)": ({"m": 2, "s": -2, "K": -1}, {}),
+}
 
 DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "1.0", "stepSize": "0.0001"}
 
@@ -52,14 +61,40 @@ def _number(value):
     return repr(float(value))
 
 
-def _unit_definitions():
+def _unit_definitions(units):
     node = ET.Element("UnitDefinitions")
-    for name, (exponents, display_units) in UNITS.items():
+    for name, (exponents, display_units) in units.items():
         unit = ET.SubElement(node, "Unit", name=name)
         ET.SubElement(unit, "BaseUnit", {key: str(val) for key, val in exponents.items()})
         for display, factor in display_units.items():
             ET.SubElement(unit, "DisplayUnit", name=display, factor=_number(factor))
     return node
+
+
+@dataclass(frozen=True)
+class Catalogue:
+    """What the completion knows of an FMU's variables.
+
+    ``specs``: name -> an object with ``unit display_unit minimum maximum description``
+    (parameters, inputs, outputs); ``outputs``: the names among them whose start value is
+    dropped (computed, ``initial="calculated"``); ``calculated``: name -> an object with
+    ``unit display_unit depends_on`` (calculated parameters); ``defaults``: exact start
+    values; ``units``: the ``UnitDefinitions``.
+    """
+
+    specs: dict
+    outputs: frozenset
+    defaults: dict
+    calculated: dict = field(default_factory=dict)
+    units: dict = field(default_factory=lambda: dict(UNITS))
+
+
+def valve_catalogue():
+    """The valve's variables, from ``valve_model.parameters``."""
+    from valve_model import CALCULATED, INPUT_SPECS, OUTPUT_SPECS, SPECS, ValveParameters
+    return Catalogue(specs={**SPECS, **INPUT_SPECS, **OUTPUT_SPECS},
+                     outputs=frozenset(OUTPUT_SPECS), calculated=CALCULATED,
+                     defaults=ValveParameters.reference().as_dict())
 
 
 def _bound(value, integer):
@@ -68,30 +103,32 @@ def _bound(value, integer):
     return str(int(value)) if integer else _number(value)
 
 
-def _attributes(name, element, defaults):
+def _attributes(name, element, catalogue):
     """unit, displayUnit, min, max (and the exact start) of the variable called ``name``,
     and its description."""
-    spec = SPECS.get(name) or INPUT_SPECS.get(name) or OUTPUT_SPECS.get(name)
+    spec = catalogue.specs.get(name)
     integer = element.tag == "Integer"
     if spec is not None:
         attrs = {"min": _bound(spec.minimum, integer), "max": _bound(spec.maximum, integer)}
         if not integer:
             attrs.update(unit=spec.unit, displayUnit=spec.display_unit)
-        if name in defaults:
-            attrs["start"] = str(defaults[name]) if integer else _number(defaults[name])
-        elif element.get("start") is not None and name not in OUTPUT_SPECS:
+        if name in catalogue.defaults:
+            attrs["start"] = (str(catalogue.defaults[name]) if integer
+                              else _number(catalogue.defaults[name]))
+        elif element.get("start") is not None and name not in catalogue.outputs:
             attrs["start"] = _number(element.get("start"))
         return attrs, spec.description
-    if name in CALCULATED:
-        calculated = CALCULATED[name]
+    if name in catalogue.calculated:
+        calculated = catalogue.calculated[name]
         return {"unit": calculated.unit, "displayUnit": calculated.display_unit}, None
-    raise ValueError(f"no unit known for the variable {name!r}: add it to valve_model's specs")
+    raise ValueError(f"no unit known for the variable {name!r}: add it to the model's specs")
 
 
-def complete_model_description(xml_text, default_experiment=None):
-    """Return the completed ``modelDescription.xml`` (bytes) for the pythonfmu ``xml_text``."""
+def complete_model_description(xml_text, default_experiment=None, catalogue=None):
+    """Return the completed ``modelDescription.xml`` (bytes) for the pythonfmu ``xml_text``
+    (the valve's unless another ``catalogue`` is given)."""
     root = ET.fromstring(xml_text)
-    defaults = ValveParameters.reference().as_dict()
+    catalogue = catalogue or valve_catalogue()
     variables = root.find("ModelVariables")
     if variables is None:
         raise ValueError("modelDescription.xml has no ModelVariables")
@@ -106,7 +143,7 @@ def complete_model_description(xml_text, default_experiment=None):
             element = var.find("Integer")
         if element is None:
             raise ValueError(f"{name}: only Real and Integer variables are expected")
-        attrs, description = _attributes(name, element, defaults)
+        attrs, description = _attributes(name, element, catalogue)
         for key, value in attrs.items():
             if value:
                 element.set(key, value)
@@ -118,7 +155,7 @@ def complete_model_description(xml_text, default_experiment=None):
     for tag in ("UnitDefinitions", "DefaultExperiment", "ModelStructure"):
         for old in root.findall(tag):
             root.remove(old)
-    root.append(_unit_definitions())
+    root.append(_unit_definitions(catalogue.units))
     ET.SubElement(root, "DefaultExperiment", default_experiment or DEFAULT_EXPERIMENT)
 
     structure = ET.SubElement(root, "ModelStructure")
@@ -135,10 +172,10 @@ def complete_model_description(xml_text, default_experiment=None):
             # dependencies attribute, i.e. on every known (FMI 2.0, section 2.2.8)
             ET.SubElement(initial, "Unknown", index=str(index[name]))
         elif kind == "calculatedParameter":
-            if name not in CALCULATED:
+            if name not in catalogue.calculated:
                 raise ValueError(f"unexpected calculated parameter {name!r}")
-            depends = " ".join(str(i) for i in sorted(index[n]
-                                                      for n in CALCULATED[name].depends_on))
+            depends = " ".join(str(i) for i in sorted(
+                index[n] for n in catalogue.calculated[name].depends_on))
             ET.SubElement(initial, "Unknown", index=str(index[name]), dependencies=depends)
     if len(initial) == 0:
         structure.remove(initial)

@@ -39,8 +39,9 @@ def slave_module(package):
     return package + SLAVE_SUFFIX
 
 
-def package_of(fmu):
-    """The bundle package of an FMU file or of an extracted FMU folder."""
+def package_of(fmu, prefix=PACKAGE_PREFIX):
+    """The bundle package of an FMU file or of an extracted FMU folder (of the valve, or of
+    another FMU of this project with the given ``prefix``, e.g. the tank's "tank_fmu_")."""
     path = Path(fmu)
     if path.is_dir():
         text = (path / "resources" / "slavemodule.txt").read_text(encoding="utf-8")
@@ -48,8 +49,8 @@ def package_of(fmu):
         with zipfile.ZipFile(path) as archive:
             text = archive.read("resources/slavemodule.txt").decode("utf-8")
     name = text.strip()
-    if not (name.startswith(PACKAGE_PREFIX) and name.endswith(SLAVE_SUFFIX)):
-        raise ValueError(f"{fmu}: slavemodule.txt names {name!r}, not a valve FMU's bundle")
+    if not (name.startswith(prefix) and name.endswith(SLAVE_SUFFIX)):
+        raise ValueError(f"{fmu}: slavemodule.txt names {name!r}, not a bundle {prefix}*")
     return name[: -len(SLAVE_SUFFIX)]
 
 

@@ -247,10 +247,10 @@ class FmuInstance:
     returns the FMI status name ("OK", "DISCARD", ...) instead of raising.
     """
 
-    def __init__(self, fmu_path, instance_name="valve"):
+    def __init__(self, fmu_path, instance_name="valve", prefix=bundle.PACKAGE_PREFIX):
         from fmpy import extract, read_model_description
         self.path = Path(fmu_path)
-        self.package = bundle.package_of(fmu_path)
+        self.package = bundle.package_of(fmu_path, prefix)  # the tank's: "tank_fmu_"
         self.description = read_model_description(str(fmu_path))
         self.variables = {v.name: v for v in self.description.modelVariables}
         self.messages = []
