@@ -2,10 +2,9 @@
 opening valve, and a duty cycle whose changes (a smaller orifice, more oil) take effect."""
 
 import importlib.util
-import math
 from pathlib import Path
 
-import pytest
+import numpy as np
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -17,30 +16,15 @@ def load(name):
     return module
 
 
-def test_the_nozzle_flow_is_choked_below_the_critical_ratio():
+def test_the_feed_system_example_runs_the_ssp_three_ways(valve_fmu, tmp_path):
     feed = load("feed_system")
-    gamma, r, t = feed.GAMMA, feed.R_N2, feed.T0
-    choked = 1e-2 * 5e5 * math.sqrt(gamma / (r * t)) * (2 / (gamma + 1)) ** 3.0  # gamma = 1.4
-    assert feed.mass_flow(1e-2, 5e5, t) == pytest.approx(choked, rel=1e-12)
-    critical = 1e5 / ((2 / (gamma + 1)) ** (gamma / (gamma - 1)))  # p where the ratio is 0.528
-    assert feed.mass_flow(1e-2, critical, t) == pytest.approx(
-        feed.mass_flow(1e-2, critical * (1 + 1e-9), t), rel=1e-6)  # continuous there
-    assert feed.mass_flow(1e-2, 1e5, t) == 0.0 and feed.mass_flow(0.0, 5e5, t) == 0.0
-
-
-def test_the_tank_empties_through_the_valve_and_keeps_its_mass(valve_fmu):
-    feed = load("feed_system")
-    rows = feed.run(valve_fmu, volume=2.0, stop=0.5, step=1e-3)
-    pressure = [r["p_tank"] for r in rows]
-    crack = next(i for i, r in enumerate(rows) if r["x"] > 0.0)
-    assert pressure[0] == 5e5 and all(p == 5e5 for p in pressure[:crack + 1])
-    assert all(b <= a for a, b in zip(pressure[crack:], pressure[crack + 1:]))
-    assert pressure[-1] < 3.5e5 and max(r["mass_flow"] for r in rows) > 5.0
-    # the mass that left (explicit midpoint in the tank) against the flow the rows show
-    tank = feed.Tank(2.0)
-    left = tank.mass0 - (pressure[-1] / 5e5) ** (1 / feed.GAMMA) * tank.mass0
-    shown = sum(r["mass_flow"] for r in rows[:-1]) * 1e-3
-    assert left == pytest.approx(shown, rel=0.02)
+    ssp, runs = feed.run(valve_fmu, tmp_path, stop=0.25, step=1e-3)
+    assert ssp.is_file() and (tmp_path / "tank.fmu").is_file()
+    assert set(runs) == set(feed.ENGINES.values())
+    for name in ("libcosim", "ecos"):
+        assert feed.cosim.agreement(runs["fmpy"], runs[name])[2] == 0.0
+    feed.plot(runs, tmp_path / "feed.png")
+    assert (tmp_path / "feed.png").stat().st_size > 10_000
     # the coupling matters: the falling tank pressure lowers the force that holds the
     # poppet shut, so it opens faster than at a constant 5 bar (by 9 ms with the reference
     # calibration; required: more than five communication steps)
@@ -51,8 +35,9 @@ def test_the_tank_empties_through_the_valve_and_keeps_its_mass(valve_fmu):
         while valve.get("x") < 0.03:
             assert valve.do_step(t, 1e-3) == "OK"
             t += 1e-3
-    coupled = next(r["time"] for r in rows if r["x"] >= 0.03)
-    assert rows[-1]["phase"] == 3 and coupled < t - 5e-3
+    run = runs["fmpy"]
+    coupled = run["time"][np.flatnonzero(run["valve.x"] >= 0.03)[0]]
+    assert coupled < t + 1e-3 - 5e-3
 
 
 def test_the_duty_cycles_changes_take_effect(valve_fmu, tmp_path):

@@ -113,11 +113,14 @@ def run_ecos(ssp, stop_time, step, env=None):
     """ecos loading the SSP archive, as ``ecos simulate`` with a clean environment
     (``CLEAN_ENV`` unless ``env`` is given); its CSV result read back (ecos writes 6
     decimals: 1e-6 Pa of a pressure, 1e-6 m of a displacement)."""
-    _steps(stop_time, step)
+    n = _steps(stop_time, step)
     with tempfile.TemporaryDirectory(prefix="ecos_run_") as folder:
+        # ecos adds up its time step by step and stops before a stop time that the sum
+        # misses by round-off: ask for half a step more, keep n steps
         proc = subprocess.run([str(ecos_program()), "simulate", "--path",
                                str(Path(ssp).resolve()), "--stepSize", repr(step),
-                               "--stopTime", repr(stop_time), "--noParallel", "-l", "err"],
+                               "--stopTime", repr(stop_time + 0.5 * step), "--noParallel",
+                               "-l", "err"],
                               cwd=folder, env=CLEAN_ENV if env is None else env,
                               capture_output=True, text=True, timeout=600)
         results = sorted(Path(folder).glob("*.csv"))
@@ -129,7 +132,9 @@ def run_ecos(ssp, stop_time, step, env=None):
     header = [name.split("[")[0].replace("::", ".") for name in table[0]]
     columns = {name: i for i, name in enumerate(header)}
     data = np.array([[float(v) for v in row] for row in table[1:] if row], dtype=float)
-    data = data[data[:, columns["time"]] > 0.0]  # the values after each step, as the others
+    data = data[data[:, columns["time"]] > 0.0][:n]  # the values after each step
+    if len(data) != n:
+        raise RuntimeError(f"ecos wrote {len(data)} steps of the {n} asked for")
     rows = {f"{c}.{v}": data[:, columns[f"{c}.{v}"]] for c, v in RECORDED}
     return _arrays(data[:, columns["time"]], rows)
 
