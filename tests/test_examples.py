@@ -5,6 +5,7 @@ import importlib.util
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -51,3 +52,42 @@ def test_the_duty_cycles_changes_take_effect(valve_fmu, tmp_path):
     assert sum(n.startswith("seated") for n in notes) == 3
     duty.plot(rows, tmp_path / "duty.png")
     assert (tmp_path / "duty.png").stat().st_size > 10_000
+
+
+def test_the_turbine_bypass_fast_setting_holds_the_pressure_lower(valve_fmu, tmp_path):
+    """The steam example's short form: both settings in one FMU instance, changed online
+    while seated; the header conserves mass; the fast setting's peak is the lower."""
+    bypass = load("turbine_bypass")
+    plant = bypass.Plant()
+    runs, notes = bypass.run(valve_fmu, plant, stop=2.5, step=2e-3)
+    assert list(runs) == ["fast", "gradual"]
+    steam = bypass.Steam()
+    for rows in runs.values():
+        state, integrated = bypass.mass_balance(rows, plant, steam)
+        assert abs(state / integrated - 1.0) < 1e-6  # relative
+        assert all(r["m_turbine"] == 0.0 for r in rows[:-1]
+                   if r["time"] >= plant.t_reject + plant.closing_time)
+    peak = {name: max(r["p"] for r in rows) for name, rows in runs.items()}
+    assert peak["fast"] < peak["gradual"]
+    assert peak["gradual"] > plant.p0 * 1.02  # the gradual bypass lets the pressure rise
+    # the settings took effect: no oil phase at all, then a long one
+    phases = {name: {r["phase"] for r in rows} for name, rows in runs.items()}
+    assert 2 not in phases["fast"] and {1, 2, 3} <= phases["gradual"]
+    open_at = {name: next(r["time"] for r in rows if r["phase"] == 3)
+               for name, rows in runs.items()}
+    assert open_at["gradual"] - plant.t_reject > 10 * (open_at["fast"] - plant.t_reject)
+    bypass.plot(runs, tmp_path / "bypass.png", plant)
+    assert (tmp_path / "bypass.png").stat().st_size > 10_000
+
+
+def test_the_steam_properties_agree_with_iapws_if97_at_the_header():
+    """The header uses CoolProp's IAPWS-95 (it flashes from density and internal energy);
+    the industrial formulation IAPWS-IF97 (CoolProp's IF97 backend) agrees there."""
+    bypass = load("turbine_bypass")
+    heos, if97 = bypass.Steam(), bypass.Steam("IF97")
+    for p, temperature in ((9.5e5, 515.0), (10e5, 523.15), (11e5, 535.0)):
+        a, b = heos.at_pt(p, temperature), if97.at_pt(p, temperature)
+        for name in ("rho", "h", "k"):
+            assert a[name] == pytest.approx(b[name], rel=2e-4), name
+    back = heos.at_density_energy(a["rho"], a["u"])  # the flash the header uses
+    assert (back["p"], back["T"]) == pytest.approx((11e5, 535.0), rel=1e-9)
