@@ -7,7 +7,8 @@ The master drives the command pressure (absolute): 50 bar to open, vented to 1 b
 20 ms time constant to close. Between the cycles it sets the tunable parameters as an
 actuated orifice and an oil filling circuit would: ``d_orifice`` 4 mm -> 2 mm before the
 second opening, ``x_air`` 15 mm -> 8 mm (more oil) before the third. Plots displacement,
-velocity, phase and command pressure (``duty_cycle.png``) and prints each opening's
+velocity (on a symlog axis, so that the opening rates show beside the seating spikes), phase
+and command pressure (``duty_cycle.png``) and prints each opening's
 duration and each seating's speed and energy, read from the FMU's outputs.
 """
 
@@ -27,6 +28,7 @@ OPEN, SHUT, VENT = 50e5, 1e5, 0.02  # Pa abs, Pa abs, s
 #: (time the command opens, how long it is held open, changes made before it) per cycle
 CYCLES = ((0.1, 0.8, {}), (1.5, 1.3, {"d_orifice": 2e-3}), (3.4, 1.3, {"x_air": 8e-3}))
 STOP, STEP = 5.3, 1e-3
+VELOCITY_LINEAR = 0.01  # m/s: the velocity axis is linear within +-this, logarithmic beyond
 
 
 def command(t):
@@ -84,6 +86,10 @@ def plot(rows, path):
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     axes[2].set_yticks([0, 1, 2, 3], ["seated", "air", "oil", "open"])
+    # symlog: linear within +-VELOCITY_LINEAR, logarithmic beyond, so the oil phase's
+    # opening rates (centimetres per second) show beside the seating spikes (metres per second)
+    axes[1].set_yscale("symlog", linthresh=VELOCITY_LINEAR, linscale=1.0)
+    axes[1].set_ylabel("velocity (m/s, symlog)")
     for start, _, change in CYCLES:
         if change:
             axes[0].annotate(", ".join(f"{k} = {v * 1e3:g} mm" for k, v in change.items()),
@@ -92,6 +98,7 @@ def plot(rows, path):
     fig.suptitle("Three cycles: 4 mm orifice; 2 mm orifice; 2 mm with x_air = 8 mm")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    return fig
 
 
 def main(argv=None):

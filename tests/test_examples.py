@@ -50,8 +50,17 @@ def test_the_duty_cycles_changes_take_effect(valve_fmu, tmp_path):
     assert durations[1] > 2.5 * durations[0]  # 2 mm: the oil phase is slower
     assert durations[2] > durations[1]        # more oil: a longer oil phase
     assert sum(n.startswith("seated") for n in notes) == 3
-    duty.plot(rows, tmp_path / "duty.png")
+    fig = duty.plot(rows, tmp_path / "duty.png")
     assert (tmp_path / "duty.png").stat().st_size > 10_000
+    # the velocity panel shows the opening rates beside the seating spikes: symlog, with
+    # the oil phase's rates (cm/s) above its linear band and the spikes (m/s) within range
+    velocity = fig.axes[1]
+    assert velocity.get_yscale() == "symlog"
+    oil_rates = rows[(rows[:, 3] == 2) & (rows[:, 2] > 0), 2]
+    assert np.median(oil_rates) > duty.VELOCITY_LINEAR and rows[:, 2].min() < -100 * np.median(
+        oil_rates)
+    low, high = velocity.get_ylim()
+    assert low <= rows[:, 2].min() and high >= rows[:, 2].max()
 
 
 def test_the_turbine_bypass_fast_setting_holds_the_pressure_lower(valve_fmu, tmp_path):
