@@ -87,3 +87,14 @@ def test_the_fmus_phase_2_rate_is_the_calibrations(reference_runs, case):
     for key in (f"rate_phase2_{case}", f"rate_phase2_mean_{case}"):
         assert figures[key] == pytest.approx(calibration[key], rel=5e-4), key
     assert 0.0 < figures[f"rate_phase2_{case}"] < figures[f"rate_phase2_mean_{case}"]
+
+
+def test_the_readme_quotes_this_models_table_2_deviations(reference_runs):
+    """The README's "phase-1 rate +33 %, phase-2 rates -59 %" are these runs' figures
+    (written by `valve-readme`)."""
+    from valve_tools.reporting import readme
+    figures, _ = reference_runs
+    facts = readme.spans((Path(__file__).resolve().parents[1] / "README.md").read_text(
+        encoding="utf-8"))
+    assert (facts["table2_phase1"], facts["table2_phase2"]) == readme.table2_deviations(
+        figures)

@@ -1,0 +1,250 @@
+"""The README's figures and images about the model, written from the current model by one
+command, so that a new calibration or model cannot leave them behind unnoticed:
+
+    valve-readme --fmu valve.fmu [--costs] [--no-images]
+
+- **Numbers**: every figure the README quotes about the model's behaviour sits in a span
+  ``<!--fact:NAME-->text<!--/fact-->`` (invisible when rendered); ``FACTS`` says how each is
+  computed. The command rewrites the spans; ``tests/test_readme.py`` recomputes the cheap
+  ones from the model and checks the rest were written for the present calibration (the
+  span ``calibration``), ``tests/test_table1.py`` the Table 2 deviations from its runs.
+- **Images**: ``docs/img/*.png`` that the README shows, drawn by the examples' and this
+  module's plotting from runs of ``valve.fmu``, each stamped with the digest of
+  ``valve_model/reference_calibration.json`` in a PNG text chunk (``STAMP_KEY``);
+  ``tests/test_readme.py`` fails when an image's stamp is not the present calibration's.
+- **Costs** (``--costs``): measured, not computed: the resting step in a C host, as
+  ``benchmarks/speed.py`` measures it.
+"""
+
+import argparse
+import hashlib
+import importlib.util
+import re
+import sys
+import tempfile
+from pathlib import Path
+
+from valve_model import ValveModel, ValveParameters, load_calibration, reference_history
+from valve_model.motion import AIR_REGION, LEFT_FULL_STROKE
+from valve_model.parameters import CALIBRATION_FILE
+
+ROOT = Path(__file__).resolve().parents[3]
+README = ROOT / "README.md"
+IMAGES = ROOT / "docs" / "img"
+EXAMPLES = ROOT / "examples"
+STAMP_KEY = "valve-calibration"
+SPAN = re.compile(r"<!--fact:(?P<name>[\w.-]+)-->(?P<text>.*?)<!--/fact-->", re.S)
+
+
+def calibration_digest(path=CALIBRATION_FILE):
+    """The first 16 hex digits of the SHA-256 of the calibration file."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+# --- the numbers ---------------------------------------------------------------------------
+def suction_limit(params):
+    """Largest suction of chamber 2 on the piston while closing, (p_ambient - p_vapour) A_piston1."""
+    return f"{params.cavitation_force:.0f} N"
+
+
+def oil_closing_time(params, step=1e-4):
+    """Time from leaving the collar to leaving the oil region (x_air) after the command is
+    vented from 30 bar to 1 bar at once (closing is limited by cavitation, not the orifice)."""
+    model = ValveModel(params)
+    while model.t < 0.6 - 1e-12:  # open, at the collar by 0.5 s
+        t = model.t
+        model.advance(t + step, 30e5 if t < 0.5 else params.p_ambient, 5e5)
+    times = {name: t for t, name, _ in model.events if t >= 0.5}
+    return f"{(times[AIR_REGION] - times[LEFT_FULL_STROKE]) * 1e3:.1f} ms"
+
+
+def crack_resolution(params, communication_step, calibration=None):
+    """Crack pressure resolved to one communication step: the reference history's rise
+    over one step at the crack (bar, one significant digit)."""
+    history = reference_history(calibration or load_calibration())
+    crack = params.p_ambient + params.p_crack
+    lo, hi = 0.0, 1.0
+    for _ in range(80):  # the crack instant: the history is rising there
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if history(mid) < crack else (lo, mid)
+    rise = history(hi + communication_step) - history(hi)
+    return f"{float(f'{rise * 1e-5:.1g}'):g} bar"
+
+
+def table2_deviations(figures):
+    """(phase-1 rate, phase-2 rates) against the paper's simulated Table 2, in percent, from
+    ``validate.run_reference_cases`` figures."""
+    from valve_tools.figures.reference import ALL_FIGURES
+
+    def deviation(key):
+        return 100.0 * (figures[key] / ALL_FIGURES[key].simulation - 1.0)
+    phase1 = [deviation(f"rate_end_phase1_{c}") for c in ("4mm", "2mm")]
+    phase2 = [deviation(f"rate_phase2_{c}") for c in ("4mm", "2mm")]
+    return f"{sum(phase1) / 2:+.0f} %", f"{sum(phase2) / 2:+.0f} %"
+
+
+def model_facts(params=None):
+    """The facts computed from the model alone (fast): name -> text."""
+    params = params or ValveParameters.reference()
+    return {"suction_limit": suction_limit(params), "oil_closing": oil_closing_time(params),
+            "crack_resolution_1e-5": crack_resolution(params, 1e-5),
+            "crack_resolution_1e-4": crack_resolution(params, 1e-4)}
+
+
+def fmu_facts(fmu):
+    """The facts of runs through the FMU: the Table 2 deviations (as ``valve-table1``)."""
+    from valve_tools.studies.validate import run_reference_cases
+    figures, _ = run_reference_cases(fmu)
+    phase1, phase2 = table2_deviations(figures)
+    return {"table2_phase1": phase1, "table2_phase2": phase2}
+
+
+def resting_cost(fmu):
+    """The resting doStep's cost in a C host, measured as benchmarks/speed.py does."""
+    speed = _load(ROOT / "benchmarks" / "speed.py", "valve_benchmark_speed")
+    with tempfile.TemporaryDirectory() as tmp:
+        host = speed.CHost(Path(fmu), Path(tmp))
+        return f"{speed.resting_in_c_host(host) * 1e9:.0f} ns"
+
+
+def spans(text):
+    """name -> text of every fact span in ``text``."""
+    return {m["name"]: m["text"] for m in SPAN.finditer(text)}
+
+
+def rewrite(text, facts):
+    """``text`` with the spans named in ``facts`` rewritten; KeyError for an unknown span."""
+    unknown = set(facts) - set(spans(text))
+    if unknown:
+        raise KeyError(f"the README has no span for {sorted(unknown)}")
+    return SPAN.sub(lambda m: (f"<!--fact:{m['name']}-->{facts.get(m['name'], m['text'])}"
+                               f"<!--/fact-->"), text)
+
+
+# --- the images ----------------------------------------------------------------------------
+def stamp(path, digest=None):
+    """Write the calibration digest into the PNG's text chunks (``STAMP_KEY``)."""
+    from PIL import Image, PngImagePlugin
+    with Image.open(path) as image:
+        image.load()
+        info = PngImagePlugin.PngInfo()
+        for key, value in image.text.items():
+            if key != STAMP_KEY:
+                info.add_text(key, value)
+        info.add_text(STAMP_KEY, digest or calibration_digest())
+        image.save(path, pnginfo=info)
+
+
+def stamp_of(path):
+    """The calibration digest a PNG was stamped with, or None."""
+    from PIL import Image
+    with Image.open(path) as image:
+        return image.text.get(STAMP_KEY)
+
+
+def _load(path, name):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def example(name):
+    """One of ``examples/``, imported by path."""
+    return _load(EXAMPLES / f"{name}.py", f"valve_example_{name}")
+
+
+def displacement_image(fmu, path):
+    """The README's main image: the 4 mm and 2 mm openings through the FMU (Fig. 8)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from valve_tools.studies.validate import run_reference_cases
+    from valve_tools.figures.reference import ALL_FIGURES
+    figures, runs = run_reference_cases(fmu)
+    fig = Figure(figsize=(7.5, 4.2))
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    for case, color in (("4mm", "tab:blue"), ("2mm", "tab:red")):
+        traj = runs[case]
+        paper = ALL_FIGURES[f"duration_{case}"].simulation
+        ax.plot(traj.time, traj.x * 1e3, color=color, lw=1.5,
+                label=f"{case[0]} mm orifice: {figures[f'duration_{case}']:.4f} s "
+                      f"(paper {paper:g} s)")
+    ax.axhline(runs["4mm"].x_air * 1e3, color="0.5", lw=0.8, ls=":")
+    ax.annotate("oil reaches the orifice", (0.55, runs["4mm"].x_air * 1e3 + 0.6), fontsize=8)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("displacement (mm)")
+    ax.set_xlim(0.0, 1.0)
+    ax.grid(alpha=0.3)
+    ax.legend(title="opening duration, crack to full stroke", fontsize=8, title_fontsize=8)
+    fig.suptitle("valve.fmu under the reference command history (the paper's Fig. 8)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return figures
+
+
+def write_images(fmu, folder=IMAGES):
+    """Draw the README's images from runs of ``fmu``, stamped; name -> path, and the facts
+    those runs give."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths, facts = {}, {}
+    paths["displacement"] = folder / "displacement.png"
+    phase1, phase2 = table2_deviations(displacement_image(fmu, paths["displacement"]))
+    facts.update(table2_phase1=phase1, table2_phase2=phase2)
+
+    feed = example("feed_system")
+    with tempfile.TemporaryDirectory() as tmp:
+        _, runs = feed.run(fmu, tmp, stop=1.0, step=1e-4)
+        paths["feed_system"] = folder / "feed_system.png"
+        feed.plot(runs, paths["feed_system"])
+    from valve_tools.running.cosim import agreement
+    facts["feed_engines"] = f"{max(agreement(runs['fmpy'], runs[n])[0] for n in ('libcosim', 'ecos')):.0e} Pa"
+    facts["feed_one_step"] = f"{agreement(runs['fmpy'], runs['ecos'])[1]:.0f} Pa"
+
+    duty = example("duty_cycle")
+    rows, _ = duty.run(fmu)
+    paths["duty_cycle"] = folder / "duty_cycle.png"
+    duty.plot(rows, paths["duty_cycle"])
+
+    bypass = example("turbine_bypass")
+    results, _ = bypass.run(fmu)
+    paths["turbine_bypass"] = folder / "turbine_bypass.png"
+    bypass.plot(results, paths["turbine_bypass"])
+    for name, rows in results.items():
+        facts[f"bypass_peak_{name}"] = f"{max(r['p'] for r in rows) * 1e-5:.2f} bar"
+
+    for path in paths.values():
+        stamp(path)
+    return paths, facts
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(
+        prog="valve-readme", description="Rewrite the README's figures about the model and "
+        "its images (docs/img) from the current model and calibration.")
+    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"), help="the valve FMU to run")
+    parser.add_argument("--no-images", action="store_true",
+                        help="rewrite the numbers only (the images' runs take about a minute)")
+    parser.add_argument("--costs", action="store_true",
+                        help="also measure the costs the README quotes (a C host; seconds)")
+    args = parser.parse_args(argv)
+    facts = model_facts()
+    if args.no_images:
+        facts.update(fmu_facts(args.fmu))
+    else:  # the examples' figures and the images: of this calibration
+        paths, run_facts = write_images(args.fmu)
+        facts.update(run_facts, calibration=calibration_digest())
+        print("\n".join(f"wrote {path}" for path in paths.values()))
+    if args.costs:
+        facts["resting_cost"] = resting_cost(args.fmu)
+    text = README.read_text(encoding="utf-8")
+    README.write_text(rewrite(text, facts), encoding="utf-8")
+    print(f"rewrote {len(facts)} figures in {README}: "
+          + ", ".join(f"{k} = {v}" for k, v in sorted(facts.items())))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
