@@ -14,8 +14,9 @@ from .motion import (AIR_PHASE, EVENT_DESCRIPTIONS, FULL_STROKE, FULLY_OPEN, LEF
 from .parameters import (CALCULATED, CRACK_PRESSURE_GAUGE, DEFAULT_INTERNAL_STEP,
                          DEFAULT_TOLERANCE, INPUT_SPECS, TOLERANCE_RANGE,
                          INVENTORY, OUTPUT_SPECS, SPECS, STANDARD_AMBIENT_PRESSURE,
-                         STANDARD_UPSTREAM_PRESSURE, ValveParameters, load_calibration,
-                         oil_damping_coefficient, spring_precompression_for_crack)
+                         STANDARD_UPSTREAM_PRESSURE, ValveParameters, liquid_never_reaches,
+                         load_calibration, oil_damping_coefficient, pressure_mistake,
+                         spring_precompression_for_crack)
 
 __all__ = [
     "AIR_PHASE", "CALCULATED", "CRACK_PRESSURE_GAUGE", "DEFAULT_INTERNAL_STEP",
@@ -23,7 +24,8 @@ __all__ = [
     "EVENT_DESCRIPTIONS", "FULLY_OPEN", "FULL_STROKE", "FirstOrderRise", "INPUT_SPECS",
     "INVENTORY", "LEFT_SEAT", "OIL_PHASE", "OIL_REACHED", "OUTPUT_SPECS", "PHASE_NAMES",
     "SEATED", "SPECS", "STANDARD_AMBIENT_PRESSURE", "STANDARD_UPSTREAM_PRESSURE",
-    "ValveModel", "ValveParameters", "find_root", "load_calibration",
-    "oil_damping_coefficient", "reference_history", "rk4_embedded_step", "rk4_step",
+    "ValveModel", "ValveParameters", "find_root", "liquid_never_reaches", "load_calibration",
+    "oil_damping_coefficient", "pressure_mistake", "reference_history", "rk4_embedded_step",
+    "rk4_step",
     "spring_precompression_for_crack",
 ]
