@@ -40,12 +40,13 @@ Standard library only: this module is bundled into the FMU.
 
 import math
 
-from .integrator import (RK4_DISC_LIMIT, RK4_REAL_LIMIT, SAFETY, SHRINK_MIN, find_root,
-                         rk4_embedded_step, rk4_step, step_factor)
+from .integrator import (ERROR_EXPONENT, GROWTH_MAX, RK4_DISC_LIMIT, RK4_REAL_LIMIT, SAFETY,
+                         SHRINK_MIN, find_root, rk4_embedded_step, rk4_step, step_factor)
 from .parameters import INPUT_SPECS, KV_PER_AREA, KV_PER_CV, TOLERANCE_RANGE, ValveParameters
 
 SEATED, AIR_PHASE, OIL_PHASE, FULLY_OPEN = 0, 1, 2, 3
 _INF = math.inf
+_COMMAND, _UPSTREAM = INPUT_SPECS["p_command"], INPUT_SPECS["p_upstream"]
 PHASE_NAMES = {SEATED: "seated", AIR_PHASE: "air-controlled", OIL_PHASE: "oil-controlled",
                FULLY_OPEN: "fully open"}
 
@@ -249,6 +250,8 @@ class ValveModel:
     def _configure(self, params):
         """What the loop needs from the parameters, computed once per parameter set."""
         self.params = p = params
+        #: Eq. (12)'s terms: A_piston, A_poppet, p_ambient, m g, k x_c
+        self._drive_terms = (p.A_piston, p.A_poppet, p.p_ambient, p.m * p.g, p.k * p.x_c)
         layers = p.layers  # Eq. (8) for each liquid layer
         self._boundaries = tuple(x for x, _ in layers)
         self._dampings = tuple(c for _, c in layers)
@@ -359,9 +362,9 @@ class ValveModel:
     # --- forces -------------------------------------------------------------------------
     def driving_force(self, p_command, p_upstream):
         """F_drive in N for absolute pressures in Pa: Eq. (12) without the friction term."""
-        p = self.params
-        return (p.A_piston * (p_command - p.p_ambient) - p.A_poppet * (p_upstream - p.p_ambient)
-                - p.m * p.g - p.k * p.x_c)
+        a_piston, a_poppet, p_ambient, weight, preload = self._drive_terms
+        return (a_piston * (p_command - p_ambient) - a_poppet * (p_upstream - p_ambient)
+                - weight - preload)
 
     def readout(self, p_command, p_upstream):
         """Every output (``OUTPUT_SPECS``) at the present state under these absolute
@@ -443,8 +446,14 @@ class ValveModel:
         if pressures == self._held:  # the numbers of the last held call: checked, F known
             held, drive = True, self._held_drive
         elif not (callable(p_command) or callable(p_upstream)):
-            force = self.driving_force(INPUT_SPECS["p_command"].check(p_command),
-                                       INPUT_SPECS["p_upstream"].check(p_upstream))
+            try:  # within their ranges (False for NaN): no conversion needed
+                valid = (_COMMAND.minimum <= p_command <= _COMMAND.maximum
+                         and _UPSTREAM.minimum <= p_upstream <= _UPSTREAM.maximum)
+            except TypeError:
+                valid = False
+            if not valid:  # ValueError naming the quantity, or the numbers as floats
+                p_command, p_upstream = _COMMAND.check(p_command), _UPSTREAM.check(p_upstream)
+            force = self.driving_force(p_command, p_upstream)
             self._held, self._held_force, self._fsal = pressures, force, None
             held, drive = True, lambda t: force  # noqa: E731
             self._held_drive = drive
@@ -473,32 +482,43 @@ class ValveModel:
     def _continue(self, t_end, carry):
         """``_integrate``'s first step when it is its only one: in motion under the same
         held pressures as the last call, which ended in motion, the interval within the
-        step the loop would take, the step accepted and ending on no event. The same
-        helpers and the same order of arithmetic as the loop, so the result is the loop's
-        to the bit (tests/test_model.py); None where the loop has more to do."""
+        step the loop would take, the step accepted and ending on no event. The loop's
+        arithmetic in the loop's order (``_stable_step``, ``_error`` and
+        ``integrator.step_factor`` written out), so the result is the loop's to the bit
+        (tests/test_model.py); None where the loop has more to do."""
         a0, setup = carry
         n, c, bound, _, accel, two_c_inv_m, top_speed, m_per_c = setup
         h, tol, x_floor, v_floor, two_omega, omega_step = self._control
         t, x, v, d, proposal = self.t, self.x, self.v, self.direction, self.step
         step, first = t_end - t, (proposal if proposal < h else h)
-        speed = v * d
-        if c > 0.0:
+        speed, stable, end_stable = v * d, omega_step, omega_step
+        if c > 0.0:  # _stable_step at the larger of |v| and sqrt(|F| / c)
             drift = math.sqrt((a0 if a0 > 0.0 else -a0) * m_per_c)
-            if drift > speed:
-                speed = drift
-        stable = _stable_step(c, speed, two_c_inv_m, top_speed, two_omega, omega_step)
+            beta = two_c_inv_m * min(drift if drift > speed else speed, top_speed)
+            if beta >= two_omega and beta > 0.0:
+                stable = RK4_REAL_LIMIT / beta
         if first > STABILITY_MARGIN * stable:
             first = STABILITY_MARGIN * stable
         if not (0.0 < step and (step <= first or step - first <= 1e-12 * max(1.0, t_end))):
             return None  # (False for NaN)
         x1, v1, a1, err_x, err_v = rk4_embedded_step(accel, t, x, v, step, a0)
-        err = _error(x, x1, v * d, v1 * d, err_x, err_v, tol, x_floor, v_floor)
+        speed1, scale = v1 * d, (x1 if x1 > x else x)  # _error
+        err = abs(err_x) / (tol * (scale if scale > x_floor else x_floor))
+        scale = speed if speed > speed1 else speed1
+        err_v = abs(err_v) / (tol * (scale if scale > v_floor else v_floor))
+        if not err_v <= err:
+            err = err_v
+        if c > 0.0:  # _stable_step at the end
+            beta = two_c_inv_m * (speed1 if speed1 < top_speed else top_speed)
+            if beta >= two_omega and beta > 0.0:
+                end_stable = RK4_REAL_LIMIT / beta
         if not (err <= 1.0 and (x1 - x) * d >= 0.0 and (x1 - bound) * d < 0.0
-                and v1 * d > 0.0 and step <= _stable_step(c, v1 * d, two_c_inv_m,
-                                                          top_speed, two_omega, omega_step)):
+                and speed1 > 0.0 and step <= end_stable):
             return None
         self.step_counts[n] += 1
-        grown = step * step_factor(err)
+        # step_factor(err) of an accepted err (<= 1): at least SAFETY, at most GROWTH_MAX
+        grown = step * (min(SAFETY * err ** ERROR_EXPONENT, GROWTH_MAX) if err > 0.0
+                        else GROWTH_MAX)
         if grown > proposal:  # a step shortened to end the interval says little more
             self.step = grown
         self.t, self.x, self.v, self._fsal = t_end, x1, v1, (a1, setup)
