@@ -559,8 +559,8 @@ def markdown(result):
         f"the seatings, energy created at most {crit['energy']:g} of the work.", "",
         "### Worst case over the matrix, per tolerance", "",
         "| tolerance | all pass | max dx/stroke | max dv/peak | max dv/peak after an event "
-        "| event time error / allowed | figures (rel.) | energy created | RK4 steps "
-        "(rejected) | reference steps |",
+        "| event time error / allowed | figures (rel.) | energy created | RK4 steps tried "
+        "(of them rejected) | reference steps tried |",
         "|---|---|---|---|---|---|---|---|---|---|"]
     for s in summary(result):
         lines.append(
@@ -577,7 +577,8 @@ def markdown(result):
         lines += [f"### Every configuration at the chosen tolerance {chosen:g}", "",
                   "| configuration | dx/stroke | dv/peak | dv/peak after an event (where) "
                   "| events, worst time error (s) | figures (rel.) | x range (mm) "
-                  "| openings ok | energy created | RK4 steps (rejected) | reference steps |",
+                  "| openings ok | energy created | RK4 steps accepted (rejected) "
+                  "| reference steps tried |",
                   "|---|---|---|---|---|---|---|---|---|---|---|"]
         for key in result["configs"]:
             r = rows[key]
