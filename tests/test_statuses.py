@@ -52,6 +52,8 @@ def serialized(fmu):
 @pytest.mark.parametrize("name, value, expected", [
     ("m", -1.0, "m = -1.0 kg is outside the allowed range [0.001, 10000] kg"),
     ("h", math.nan, "h = nan s is outside the allowed range [1e-09, 0.01] s"),
+    ("tolerance", 0.5, "tolerance = 0.5 is outside the allowed range [1e-12, 0.01]"),
+    ("x_floor", 0.0, "x_floor = 0.0 m is outside the allowed range"),
     ("d_orifice", math.inf, "d_orifice = inf m is outside the allowed range"),
 ])
 def test_a_bad_parameter_is_an_error_at_set_real(valve_fmu, name, value, expected):
