@@ -42,6 +42,10 @@ call as that call's status (and keeps FMI 2.0's state machine):
 
 Messages carry the categories declared in ``log_categories``: ``logEvents`` (status OK)
 reports the valve's events with their times; the others are named after their status.
+Under the front they go into ``front_messages``, a list of (status, category, text) that
+the front empties after every call (it finds the instance in ``FRONT_INSTANCES`` by the
+instance name it gave pythonfmu); pythonfmu's own queue would keep every message's text
+for the life of the process (its binary never releases what it read from a message).
 
 Without the front (an FMU built on a machine without a C compiler, or the Windows binary)
 the statuses are pythonfmu's own: every call returns fmi2OK and a refused value shows up as
@@ -50,8 +54,10 @@ fmi2Discard at the next ``doStep`` (the first error is latched in ``_error`` for
 FMU state
 ---------
 ``fmi2GetFMUstate``/``SetFMUstate`` and serialization cover the whole instance: parameter
-and input values, refused inputs, the error latch and the ValveModel state. A state to be
-restored is checked like any input (``ValveParameters``, ``ValveModel.set_state``).
+and input values, refused inputs, the error latch and the ValveModel state. A state is
+checked whole, like any input (``ValveParameters``, ``ValveModel.set_state``), when it is
+deserialized (``_fmu_state_from_bytes`` returns ``{"invalid": why}``, which the front
+refuses) and again when it is restored.
 ``fmi2Reset`` re-runs ``__init__``, which is cheap and gives the defaults.
 
 Inside the FMU this module and ``valve_model`` live in a package named after the build's
@@ -88,6 +94,10 @@ except Exception as _exc:  # reported by every instance, see PoppetValve.__init_
 
 INPUT_NAMES = ("p_command", "p_upstream")
 EVENTS = "logEvents"
+#: Instance names the native front gives pythonfmu; such an instance logs for the front.
+FRONT_PREFIX = "poppet-valve-front/"
+#: Instances made for the front, by name, until it takes them (valve_front.c: bind_slave).
+FRONT_INSTANCES = {}
 #: Private to the native front (never shown to the host): "I rest". After a step that
 #: leaves the model resting under the held inputs, the front completes the next steps
 #: itself, without calling this class, until a value is set to something new; before any
@@ -117,6 +127,10 @@ class PoppetValve(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        self.front_messages = None  # [(status, category, text)] for the front, else None
+        if str(self.instance_name).startswith(FRONT_PREFIX):
+            self.front_messages = []
+            FRONT_INSTANCES[self.instance_name] = self
         self._error = _LOAD_ERROR  # the first fmi2Error: without the front, doStep refuses
         self._params = dict(_DEFAULTS)
         self._valve = None       # ValveParameters of self._params, built when needed
@@ -413,10 +427,24 @@ class PoppetValve(Fmi2Slave):
 
     @staticmethod
     def _fmu_state_from_bytes(state):
+        """The state, checked whole; ``{"invalid": why}`` if it cannot be restored (the front
+        refuses it at fmi2DeSerializeFMUstate, _set_fmu_state would)."""
         try:
-            return Fmi2Slave._fmu_state_from_bytes(state)
-        except Exception as exc:  # reported by _set_fmu_state, which can log
-            return {"invalid": f"the serialized FMU state is not readable: {exc}"}
+            restored = Fmi2Slave._fmu_state_from_bytes(state)
+        except Exception as exc:
+            return {"invalid": f"the serialized FMU state is not readable: {exc!r}"[:2000]}
+        try:
+            _checked_fmu_state(restored)
+        except Exception as exc:
+            return {"invalid": f"the serialized FMU state cannot be restored: {exc}"[:2000]}
+        return restored
+
+    # --- messages -----------------------------------------------------------------------------
+    def log(self, msg, status=Fmi2Status.ok, category=None, debug=None):
+        """As ``Fmi2Slave.log``; under the front, into ``front_messages`` (see the docstring)."""
+        if self.front_messages is None:
+            return super().log(msg, status, category, debug)
+        self.front_messages.append((int(status), category, msg))
 
     # --- refusals -----------------------------------------------------------------------------
     def _refuse(self, message, latch=True):
@@ -430,6 +458,12 @@ class PoppetValve(Fmi2Slave):
         return False
 
 
+#: The parts of a state and the JSON types each must have.
+_STATE_TYPES = {"parameters": dict, "pending": dict, "inputs": dict, "command_set": bool,
+                "refused": dict, "start_time": (int, float), "error": (str, type(None)),
+                "model": (dict, type(None))}
+
+
 def _checked_fmu_state(state):
     """The parts of an FMU state, each checked like an input; ValueError says what is wrong."""
     if not isinstance(state, dict):
@@ -438,11 +472,18 @@ def _checked_fmu_state(state):
         raise ValueError(state["invalid"])
     if state.get("version") != _STATE_VERSION or state.get("build") != (__package__ or "source"):
         raise ValueError(f"not a state of this FMU build (version {state.get('version')!r}, "
-                         f"build {state.get('build')!r})")
-    for key in ("parameters", "pending", "inputs", "command_set", "refused", "start_time",
-                "error", "model"):
+                         f"build {state.get('build')!r})"[:500])
+    for key, kinds in _STATE_TYPES.items():
         if key not in state:
             raise ValueError(f"the state has no {key!r}")
+        if not isinstance(state[key], kinds) or isinstance(state[key], bool) != (kinds is bool):
+            raise ValueError(f"the state's {key!r} is a {type(state[key]).__name__}")
+    numbers = [("parameters", name, value) for name, value in state["parameters"].items()] + [
+        ("inputs", name, value) for name, value in state["inputs"].items()] + [
+        ("pending", name, value) for name, value in state["pending"].items()]
+    for part, name, value in numbers:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"the state's {part} {name!r} = {value!r} is not a number"[:500])
     missing = [n for n in SPECS if n not in state["parameters"]] + [
         n for n in INPUT_NAMES if n not in state["inputs"]]
     if missing:

@@ -6,8 +6,13 @@
  *    then takes its standard library from whichever python3 is first on PATH;
  *  - returns fmi2OK from every call whose Python method returns, so a refused value cannot
  *    give the fmi2Error or fmi2Discard the standard asks for;
- *  - passes messages to the host's logger as format strings ('%' crashes printf loggers);
- *  - does not check the GUID, crashes on some resource URIs and call sequences;
+ *  - passes messages to the host's logger as format strings ('%' crashes printf loggers),
+ *    and keeps one reference to every message's text for ever (clearLogBuffer takes the
+ *    attributes of each LogMsg with PyObject_GetAttr and never releases them);
+ *  - does not check the GUID, crashes on some resource URIs, on a resource path or instance
+ *    name that is not UTF-8 (PyUnicode_FromString/Py_BuildValue("s") fail and the NULL is
+ *    used) and on some call sequences; replaces "%20" in a path by a space;
+ *  - turns a string value that is not UTF-8 into fmi2Fatal;
  *  - frees a static at exit and then uses it (finalizePythonInterpreter).
  * This front is the library the host loads. It loads a shared libpython when the host has
  * none (RTLD_GLOBAL, with the home that belongs to it), then pythonfmu's binary (renamed
@@ -16,14 +21,36 @@
  *
  *  - State machine: FMI 2.0 co-simulation (section 4.2.4); a call that is not allowed in the
  *    present state returns fmi2Error with a message and never reaches pythonfmu's binary.
- *  - Statuses: the Python slave reports a refused value or call by logging it with the
- *    status the call must return; the worst status logged during a call (or returned by
- *    pythonfmu) is the call's status. fmi2Error puts the instance into the error state, from
- *    which fmi2SetFMUstate (a valid state), fmi2Reset and fmi2FreeInstance lead out.
+ *  - Strings: any bytes in any string argument are safe. pythonfmu's binary only ever gets
+ *    an instance name of the front's own (ASCII), and a resource path it can take (the
+ *    folder itself, or /proc/self/fd/N of it when the path is not UTF-8 or holds '%' or
+ *    "file:"); a string value that is not UTF-8 is refused here with fmi2Error. Messages
+ *    reach the host as UTF-8 (other bytes as \xNN), escaped for printf ('%' -> "%%"), cut
+ *    at PV_MESSAGE_MAX bytes.
+ *  - Resources: the folder must hold this build's bundle. The build writes a digest of
+ *    every file in resources/ (and of the GUID) into the folder (PV_DIGEST_FILE) and into
+ *    this library (PV_BUNDLE_DIGEST); fmi2Instantiate compares the two and recomputes the
+ *    digest from the files (once per folder and process), and refuses what differs.
+ *  - Statuses and messages: the Python slave reports a refused value or call by logging it
+ *    with the status the call must return. It logs into a list of its own ("front_messages":
+ *    (status, category, text) tuples), not into pythonfmu's queue; the front empties that
+ *    list after every call into Python, passes on what the host's categories ask for and
+ *    drops the rest without reading it. The worst status logged during a call (or returned
+ *    by pythonfmu) is the call's status. fmi2Error puts the instance into the error state,
+ *    from which fmi2SetFMUstate (a valid state), fmi2Reset and fmi2FreeInstance lead out.
+ *    The slave module (slavemodule.txt) offers the instances pythonfmu created for the
+ *    front in a dict FRONT_INSTANCES, by the instance name the front gave them; the front
+ *    takes each out of it at once.
  *  - Logging: categories (PV_CATEGORIES) filtered as fmi2Instantiate's loggingOn and
- *    fmi2SetDebugLogging ask; errors and warnings are logged unless switched off; every
- *    message is escaped for printf-style loggers ('%' -> "%%").
- *  - FMU states carry the FMI state they were taken in and, serialized, this FMU's GUID.
+ *    fmi2SetDebugLogging ask; errors and warnings are logged unless switched off.
+ *  - FMU states carry the FMI state they were taken in and the front's clock (start and last
+ *    successful time); serialized, also this FMU's GUID. pythonfmu's state is the Python
+ *    object the slave's _get_fmu_state/_fmu_state_from_bytes returned: a deserialized state
+ *    that the slave marks {"invalid": why} is refused at fmi2DeSerializeFMUstate.
+ *  - Threads: every call into Python holds one lock of the front's own (PV_PYTHON_LOCK), so
+ *    that instances driven from several host threads queue for it instead of handing the
+ *    interpreter's lock back and forth at every call; a host thread that Python does not
+ *    know keeps one Python thread state for its life.
  *  - Rest: when the slave logs PV_REST_CATEGORY at the end of a step, it rests and stays at
  *    rest, with outputs that do not change, as long as no value is set to something new.
  *    Until then the front completes fmi2DoStep itself (no call into Python); before any
@@ -32,21 +59,27 @@
  *    forwarded. (The contract is documented in the slave, fmu_src/poppet_valve.py.)
  *
  * Build (valve_tools.build): cc -shared -fPIC -fvisibility=hidden -I<FMI 2.0 headers>
- *   -DPV_GUID=... -DPV_BUILD_LIBPYTHON=... -DPV_INNER_LIBRARY=... valve_front.c -ldl -lpthread
+ *   -DPV_GUID=... -DPV_BUNDLE_DIGEST=... -DPV_BUILD_LIBPYTHON=... -DPV_INNER_LIBRARY=...
+ *   valve_front.c -ldl -lpthread
  */
 
 #define _GNU_SOURCE
 #include <ctype.h>
+#include <dirent.h>
 #include <dlfcn.h>
+#include <fcntl.h>
 #include <limits.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdarg.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
 #include <sys/stat.h>
+#include <sys/types.h>
+#include <unistd.h>
 #include <wchar.h>
 
 #include "fmi2Functions.h"
@@ -54,16 +87,29 @@
 #ifndef PV_GUID
 #error "PV_GUID (the modelDescription's guid) must be defined"
 #endif
+#ifndef PV_BUNDLE_DIGEST
+#error "PV_BUNDLE_DIGEST (the SHA-256 of the resources, valve_tools.bundle) must be defined"
+#endif
 #ifndef PV_INNER_LIBRARY
 #define PV_INNER_LIBRARY "pythonfmu-export.so"
 #endif
 #ifndef PV_BUILD_LIBPYTHON
 #define PV_BUILD_LIBPYTHON ""
 #endif
+/* How calls into Python are serialized (benchmarks/threads.py measures the three):
+ * 0: only by the interpreter's lock, taken per call (as pythonfmu's binary does alone);
+ * 1: by a lock of the front's own, then the interpreter's, taken per call;
+ * 2: as 1, and a host thread Python does not know keeps its Python thread state. */
+#ifndef PV_PYTHON_LOCK
+#define PV_PYTHON_LOCK 2
+#endif
 #define PV_LIBPYTHON_ENV "POPPET_VALVE_LIBPYTHON"
+#define PV_DIGEST_FILE "poppet-valve-bundle.sha256" /* in resources/, valve_tools.bundle */
+#define PV_FRONT_PREFIX "poppet-valve-front/" /* instance names the slave reports to us */
 #define PV_REST_CATEGORY "valveFrontRest" /* private: the slave's "I rest" (never shown) */
 #define PV_KNOWN_MAX 4096                 /* value references whose last value is kept */
 #define PV_TIME_TOLERANCE 1e-9            /* relative, as the slave's own check */
+#define PV_MESSAGE_MAX 16384              /* bytes of a message passed on; the rest is cut */
 #define PV_MIN_MINOR 9 /* Python 3.9 or newer runs the slave */
 #define PV_MAX_MINOR 20
 
@@ -81,10 +127,7 @@ static const struct { const char *name; unsigned bit; } PV_CATEGORIES[] = {
 #define CAT_ALL (CAT_EVENTS | CAT_WARNING | CAT_DISCARD | CAT_ERROR | CAT_FATAL)
 #define CAT_ALWAYS (CAT_WARNING | CAT_DISCARD | CAT_ERROR | CAT_FATAL)
 
-static unsigned category_bit(const char *category, fmi2Status status) {
-    if (category && *category)
-        for (size_t i = 0; i < N_CATEGORIES; i++)
-            if (strcmp(category, PV_CATEGORIES[i].name) == 0) return PV_CATEGORIES[i].bit;
+static unsigned status_bit(fmi2Status status) {
     switch (status) { /* unknown or no category: by status */
     case fmi2OK: return CAT_EVENTS;
     case fmi2Warning: return CAT_WARNING;
@@ -94,25 +137,71 @@ static unsigned category_bit(const char *category, fmi2Status status) {
     }
 }
 
+static unsigned category_bit(const char *category, fmi2Status status) {
+    if (category && *category)
+        for (size_t i = 0; i < N_CATEGORIES; i++)
+            if (strcmp(category, PV_CATEGORIES[i].name) == 0) return PV_CATEGORIES[i].bit;
+    return status_bit(status);
+}
+
 static const char *category_name(unsigned bit) {
     for (size_t i = 0; i < N_CATEGORIES; i++)
         if (PV_CATEGORIES[i].bit == bit) return PV_CATEGORIES[i].name;
     return "logStatusError";
 }
 
-/* Call the host's logger with `text` as a format string that prints `text` itself. */
+/* Length (1-4) of the well-formed UTF-8 sequence at `p`, or 0 (RFC 3629: no overlong forms,
+ * no surrogates, nothing above U+10FFFF). Reads no further than a NUL. */
+static size_t utf8_sequence(const unsigned char *p) {
+    static const unsigned char payload[] = {0, 0, 0x1f, 0x0f, 0x07};
+    size_t n = p[0] < 0x80 ? 1 : p[0] >= 0xc2 && p[0] <= 0xdf ? 2
+             : p[0] >= 0xe0 && p[0] <= 0xef ? 3 : p[0] >= 0xf0 && p[0] <= 0xf4 ? 4 : 0;
+    if (n <= 1) return n;
+    uint32_t code = p[0] & payload[n];
+    for (size_t i = 1; i < n; i++) {
+        if ((p[i] & 0xc0) != 0x80) return 0;
+        code = code << 6 | (p[i] & 0x3f);
+    }
+    if ((n == 3 && (code < 0x800 || (code >= 0xd800 && code <= 0xdfff))) ||
+        (n == 4 && (code < 0x10000 || code > 0x10ffff)))
+        return 0;
+    return n;
+}
+
+/* Index of the first byte of `text` that is not well-formed UTF-8, or -1. */
+static long utf8_error(const char *text) {
+    for (const unsigned char *p = (const unsigned char *)text; *p;) {
+        size_t n = utf8_sequence(p);
+        if (!n) return (long)(p - (const unsigned char *)text);
+        p += n;
+    }
+    return -1;
+}
+
+/* Call the host's logger with `text` as a format string that prints `text` itself, in
+ * UTF-8 (other bytes as \xNN), cut after PV_MESSAGE_MAX bytes. */
 static void host_log(const fmi2CallbackFunctions *host, const char *instance, fmi2Status status,
                      unsigned category, const char *text) {
     if (!host || !host->logger) return;
-    size_t n = 0;
-    for (const char *p = text; *p; p++) n += (*p == '%') ? 2 : 1;
-    char *escaped = malloc(n + 1);
+    size_t length = strlen(text), shown = length < PV_MESSAGE_MAX ? length : PV_MESSAGE_MAX;
+    char *escaped = malloc(4 * shown + 64), *q = escaped;
     if (!escaped) return;
-    char *q = escaped;
-    for (const char *p = text; *p; p++) {
-        *q++ = *p;
-        if (*p == '%') *q++ = '%';
+    const unsigned char *p = (const unsigned char *)text, *end = p + shown;
+    while (p < end) {
+        size_t n = utf8_sequence(p);
+        if (n == 1 && *p == '%') {
+            *q++ = '%';
+            *q++ = '%';
+        } else if (n && p + n <= end) {
+            memcpy(q, p, n);
+            q += n;
+        } else { /* not UTF-8, or a sequence the cut divides */
+            q += sprintf(q, "\\x%02X", *p);
+            n = 1;
+        }
+        p += n;
     }
+    if (shown < length) q += sprintf(q, " [... %zu more bytes]", length - shown);
     *q = '\0';
     host->logger(host->componentEnvironment, instance ? instance : "", status,
                  category_name(category), escaped);
@@ -121,18 +210,97 @@ static void host_log(const fmi2CallbackFunctions *host, const char *instance, fm
 
 static void host_logf(const fmi2CallbackFunctions *host, const char *instance, fmi2Status status,
                       const char *format, ...) {
-    char text[16384];
+    char text[PV_MESSAGE_MAX + 1];
     va_list args;
     va_start(args, format);
     vsnprintf(text, sizeof text, format, args);
     va_end(args);
-    host_log(host, instance, status, category_bit(NULL, status), text);
+    host_log(host, instance, status, status_bit(status), text);
+}
+
+/* ---------------------------------------------------------------------------------------
+ * SHA-256 (FIPS 180-4), for the digest of the resources
+ * ------------------------------------------------------------------------------------- */
+
+typedef struct {
+    uint32_t h[8];
+    uint64_t length; /* bytes hashed */
+    unsigned char block[64];
+    size_t used;
+} Sha256;
+
+static const uint32_t SHA256_K[64] = {
+    0x428a2f98, 0x71374491, 0xb5c0fbcf, 0xe9b5dba5, 0x3956c25b, 0x59f111f1, 0x923f82a4,
+    0xab1c5ed5, 0xd807aa98, 0x12835b01, 0x243185be, 0x550c7dc3, 0x72be5d74, 0x80deb1fe,
+    0x9bdc06a7, 0xc19bf174, 0xe49b69c1, 0xefbe4786, 0x0fc19dc6, 0x240ca1cc, 0x2de92c6f,
+    0x4a7484aa, 0x5cb0a9dc, 0x76f988da, 0x983e5152, 0xa831c66d, 0xb00327c8, 0xbf597fc7,
+    0xc6e00bf3, 0xd5a79147, 0x06ca6351, 0x14292967, 0x27b70a85, 0x2e1b2138, 0x4d2c6dfc,
+    0x53380d13, 0x650a7354, 0x766a0abb, 0x81c2c92e, 0x92722c85, 0xa2bfe8a1, 0xa81a664b,
+    0xc24b8b70, 0xc76c51a3, 0xd192e819, 0xd6990624, 0xf40e3585, 0x106aa070, 0x19a4c116,
+    0x1e376c08, 0x2748774c, 0x34b0bcb5, 0x391c0cb3, 0x4ed8aa4a, 0x5b9cca4f, 0x682e6ff3,
+    0x748f82ee, 0x78a5636f, 0x84c87814, 0x8cc70208, 0x90befffa, 0xa4506ceb, 0xbef9a3f7,
+    0xc67178f2};
+
+#define ROTR(x, n) (((x) >> (n)) | ((x) << (32 - (n))))
+
+static void sha256_block(Sha256 *s, const unsigned char *b) {
+    uint32_t w[64], v[8];
+    for (int i = 0; i < 16; i++)
+        w[i] = (uint32_t)b[4 * i] << 24 | (uint32_t)b[4 * i + 1] << 16 |
+               (uint32_t)b[4 * i + 2] << 8 | b[4 * i + 3];
+    for (int i = 16; i < 64; i++)
+        w[i] = w[i - 16] + (ROTR(w[i - 15], 7) ^ ROTR(w[i - 15], 18) ^ (w[i - 15] >> 3)) +
+               w[i - 7] + (ROTR(w[i - 2], 17) ^ ROTR(w[i - 2], 19) ^ (w[i - 2] >> 10));
+    memcpy(v, s->h, sizeof v);
+    for (int i = 0; i < 64; i++) {
+        uint32_t t1 = v[7] + (ROTR(v[4], 6) ^ ROTR(v[4], 11) ^ ROTR(v[4], 25)) +
+                      ((v[4] & v[5]) ^ (~v[4] & v[6])) + SHA256_K[i] + w[i];
+        uint32_t t2 = (ROTR(v[0], 2) ^ ROTR(v[0], 13) ^ ROTR(v[0], 22)) +
+                      ((v[0] & v[1]) ^ (v[0] & v[2]) ^ (v[1] & v[2]));
+        memmove(v + 1, v, 7 * sizeof v[0]);
+        v[4] += t1;
+        v[0] = t1 + t2;
+    }
+    for (int i = 0; i < 8; i++) s->h[i] += v[i];
+}
+
+static void sha256_init(Sha256 *s) {
+    static const uint32_t h0[8] = {0x6a09e667, 0xbb67ae85, 0x3c6ef372, 0xa54ff53a,
+                                   0x510e527f, 0x9b05688c, 0x1f83d9ab, 0x5be0cd19};
+    memcpy(s->h, h0, sizeof h0);
+    s->length = 0;
+    s->used = 0;
+}
+
+static void sha256_update(Sha256 *s, const void *data, size_t n) {
+    const unsigned char *p = data;
+    s->length += n;
+    while (n) {
+        size_t take = 64 - s->used < n ? 64 - s->used : n;
+        memcpy(s->block + s->used, p, take);
+        s->used += take;
+        p += take;
+        n -= take;
+        if (s->used == 64) {
+            sha256_block(s, s->block);
+            s->used = 0;
+        }
+    }
+}
+
+static void sha256_hex(Sha256 *s, char hex[65]) {
+    uint64_t bits = s->length * 8;
+    unsigned char pad = 0x80, zero = 0, length[8];
+    sha256_update(s, &pad, 1);
+    while (s->used != 56) sha256_update(s, &zero, 1);
+    for (int i = 0; i < 8; i++) length[i] = (unsigned char)(bits >> (56 - 8 * i));
+    sha256_update(s, length, 8);
+    for (int i = 0; i < 8; i++) sprintf(hex + 8 * i, "%08x", s->h[i]);
 }
 
 /* ---------------------------------------------------------------------------------------
  * Loading: libpython (if the host has none), then pythonfmu's binary
  * ------------------------------------------------------------------------------------- */
-
 typedef struct {
     fmi2InstantiateTYPE *instantiate;
     fmi2FreeInstanceTYPE *freeInstance;
@@ -337,6 +505,134 @@ static int ensure_python(char *report, size_t size) {
     return 0;
 }
 
+/* ---------------------------------------------------------------------------------------
+ * Python's C API, as far as the front uses it (resolved at load, no Python headers)
+ * ------------------------------------------------------------------------------------- */
+
+typedef void PyObj;
+static struct {
+    int (*is_initialized)(void);
+    int (*gil_ensure)(void);
+    void (*gil_release)(int);
+    int (*gil_check)(void);
+    void *(*this_thread_state)(void);
+    void *(*save_thread)(void);
+    void (*restore_thread)(void *);
+    PyObj *(*import_module)(const char *);
+    PyObj *(*get_attr)(PyObj *, const char *);
+    PyObj *(*dict_get_item)(PyObj *, const char *); /* borrowed */
+    int (*dict_del_item)(PyObj *, const char *);
+    ssize_t (*dict_size)(PyObj *);
+    ssize_t (*list_size)(PyObj *);
+    PyObj *(*list_get_item)(PyObj *, ssize_t); /* borrowed */
+    int (*list_set_slice)(PyObj *, ssize_t, ssize_t, PyObj *);
+    PyObj *(*tuple_get_item)(PyObj *, ssize_t); /* borrowed */
+    long (*long_as_long)(PyObj *);
+    int (*compare_ascii)(PyObj *, const char *);
+    PyObj *(*encode)(PyObj *, const char *, const char *);
+    char *(*bytes_as_string)(PyObj *);
+    PyObj *(*err_occurred)(void);
+    void (*err_clear)(void);
+    void (*inc_ref)(PyObj *);
+    void (*dec_ref)(PyObj *);
+    PyObj *none;
+} py;
+
+#define API(field, name) \
+    if (!(*(void **)&py.field = dlsym(RTLD_DEFAULT, name))) missing = name
+
+/* 1 when every function the front calls is there, else `report` names the missing one. */
+static int resolve_python_api(char *report, size_t size) {
+    const char *missing = NULL;
+    API(is_initialized, "Py_IsInitialized"); API(gil_ensure, "PyGILState_Ensure");
+    API(gil_release, "PyGILState_Release"); API(gil_check, "PyGILState_Check");
+    API(this_thread_state, "PyGILState_GetThisThreadState");
+    API(save_thread, "PyEval_SaveThread"); API(restore_thread, "PyEval_RestoreThread");
+    API(import_module, "PyImport_ImportModule"); API(get_attr, "PyObject_GetAttrString");
+    API(dict_get_item, "PyDict_GetItemString"); API(dict_del_item, "PyDict_DelItemString");
+    API(dict_size, "PyDict_Size"); API(list_size, "PyList_Size");
+    API(list_get_item, "PyList_GetItem"); API(list_set_slice, "PyList_SetSlice");
+    API(tuple_get_item, "PyTuple_GetItem"); API(long_as_long, "PyLong_AsLong");
+    API(compare_ascii, "PyUnicode_CompareWithASCIIString");
+    API(encode, "PyUnicode_AsEncodedString"); API(bytes_as_string, "PyBytes_AsString");
+    API(err_occurred, "PyErr_Occurred"); API(err_clear, "PyErr_Clear");
+    API(inc_ref, "Py_IncRef"); API(dec_ref, "Py_DecRef"); API(none, "_Py_NoneStruct");
+    if (missing) snprintf(report, size, "the Python library lacks %s", missing);
+    return missing == NULL;
+}
+
+/* --- one lock of the front's own around every call into Python --------------------------
+ * With the interpreter's lock alone, threads that call in turn hand it over at every call
+ * (a wake-up and a context switch each time; FMI 2.0 hosts step instances from worker
+ * threads). With this lock, a thread that finds Python busy waits here, and the thread in
+ * Python takes the interpreter's lock uncontended. A thread that holds the interpreter's
+ * lock already (a Python host calling with it, or a logger callback calling back) does not
+ * take this one: waiting for it then could deadlock. */
+static pthread_mutex_t python_lock = PTHREAD_MUTEX_INITIALIZER;
+static pthread_key_t kept_state_key;
+static pthread_once_t kept_state_once = PTHREAD_ONCE_INIT;
+
+typedef struct {
+    int nested; /* the thread held the interpreter's lock already */
+    int kept;   /* a thread state the front keeps for this thread */
+    int locked; /* python_lock taken */
+    int gil;    /* PyGILState_Ensure's result */
+} PythonEntry;
+
+/* At the exit of a host thread that called in: its Python thread state goes too. */
+static void drop_kept_state(void *state) {
+    if (!state || !py.is_initialized || !py.is_initialized()) return;
+    py.restore_thread(state);
+    py.gil_release(1 /* PyGILState_UNLOCKED; its count drops to 0: the state is deleted */);
+}
+
+static void make_kept_state_key(void) { pthread_key_create(&kept_state_key, drop_kept_state); }
+
+static PythonEntry enter_python(void) {
+    PythonEntry entry = {0, 0, 0, 0};
+    if (py.gil_check()) {
+        entry.nested = 1;
+        return entry;
+    }
+#if PV_PYTHON_LOCK >= 1
+    pthread_mutex_lock(&python_lock);
+    entry.locked = 1;
+#endif
+#if PV_PYTHON_LOCK >= 2
+    pthread_once(&kept_state_once, make_kept_state_key);
+    void *kept = pthread_getspecific(kept_state_key);
+    if (kept) {
+        py.restore_thread(kept);
+        entry.kept = 1;
+        return entry;
+    }
+    if (!py.this_thread_state()) { /* a host thread Python does not know: keep its state */
+        py.gil_ensure();
+        pthread_setspecific(kept_state_key, py.this_thread_state());
+        entry.kept = 1;
+        return entry;
+    }
+#endif
+    entry.gil = py.gil_ensure();
+    return entry;
+}
+
+static void leave_python(PythonEntry entry) {
+    if (entry.nested) return;
+    if (entry.kept) py.save_thread();
+    else py.gil_release(entry.gil);
+    if (entry.locked) pthread_mutex_unlock(&python_lock);
+}
+
+/* Run `call` (a call into pythonfmu's binary) in Python, then hand the slave's messages on. */
+#define IN_PYTHON(slot, result, call)                                                       \
+    do {                                                                                    \
+        PythonEntry entry_ = enter_python();                                                \
+        result = (call);                                                                    \
+        take_messages(slot);                                                                \
+        leave_python(entry_);                                                               \
+    } while (0)
+
 static void free_pool(void);
 
 static void release_at_unload(void) {
@@ -348,6 +644,10 @@ static void release_at_unload(void) {
      * two to free twice; then the binary can be unloaded (else every extraction of the FMU
      * that a host loads would stay mapped). */
     free_pool();
+    /* Threads that outlive this library must not run its destructor: their thread states
+     * stay with Python (a few kB each), valid should they call Python again. */
+    if (pthread_once(&kept_state_once, make_kept_state_key) == 0)
+        pthread_key_delete(kept_state_key);
     if (!inner_handle) return;
     void (*finalize)(void) = (void (*)(void))dlsym(inner_handle, "finalizePythonInterpreter");
     if (finalize) finalize();
@@ -362,7 +662,7 @@ static void release_at_unload(void) {
 static int load(char *report, size_t size) {
     pthread_mutex_lock(&load_lock);
     int ok = inner_handle != NULL;
-    if (!ok && ensure_python(report, size)) {
+    if (!ok && ensure_python(report, size) && resolve_python_api(report, size)) {
         char path[PATH_MAX];
         if (!own_directory(path, sizeof path)) {
             snprintf(report, size, "cannot locate this library's own folder");
@@ -429,20 +729,25 @@ static const char *state_name(State s) {
 struct Front;
 
 /* One instance of pythonfmu's binary, with the callbacks it was given (it keeps a pointer to
- * them). fmi2FreeInstance returns it to a pool, and fmi2Instantiate takes one from there
- * with fmi2Reset (a fresh Python slave with the defaults): pythonfmu's fmi2Instantiate leaks
- * about 1 kB of Python objects each time (findClass), its fmi2Reset does not. */
+ * them) and the Python slave it runs. fmi2FreeInstance returns it to a pool, and
+ * fmi2Instantiate takes one from there with fmi2Reset (a fresh Python slave with the
+ * defaults): pythonfmu's fmi2Instantiate leaks about 1 kB of Python objects each time
+ * (findClass), its fmi2Reset does not. */
 typedef struct Slot {
     fmi2Component inner;
     fmi2CallbackFunctions to_inner; /* ours: logger forward_log, environment this slot */
     struct Front *owner;            /* NULL while pooled */
-    char *resources;
+    char *resources;                /* the folder, as the host named it */
+    char module[128];               /* the slave module (slavemodule.txt) */
+    char name[48];                  /* the instance name pythonfmu and the slave know */
+    PyObj *instance, *messages;     /* the slave and its list of messages for the front */
     struct Slot *next;              /* in the pool */
 } Slot;
 
 #define POOL_MAX 8
 static Slot *pool; /* idle slots, guarded by load_lock */
 static int pooled;
+static unsigned slots_made; /* guarded by load_lock */
 
 typedef struct Front {
     unsigned magic;
@@ -465,12 +770,21 @@ typedef struct Front {
     size_t n_known;
 } Front;
 
+/* An FMU state: the slave's (pythonfmu's) and the front's own part of the instance. */
 typedef struct {
     unsigned magic;
     State state;
+    int experiment_set;
+    double start_time, last_successful_time;
     fmi2FMUstate inner;
 } FrontState;
 
+/* The worst status logged during the present call is the call's status. */
+static void note_message(Front *f, fmi2Status status) {
+    if (status > f->logged && status <= fmi2Fatal) f->logged = status;
+}
+
+/* pythonfmu's own messages (its fatal errors; the slave's go through take_messages). */
 static void forward_log(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
                         fmi2String category, fmi2String message, ...) {
     Front *f = ((Slot *)env)->owner;
@@ -480,19 +794,94 @@ static void forward_log(fmi2ComponentEnvironment env, fmi2String instance, fmi2S
         f->rest_announced = 1;
         return;
     }
-    if (status > f->logged && status <= fmi2Fatal) f->logged = status;
     unsigned bit = category_bit(category, status);
+    note_message(f, status);
     if (f->categories & bit) host_log(&f->host, f->name, status, bit, message ? message : "");
 }
 
+/* The category bit of the slave's category `category` (a str or None), or 0 for the rest
+ * announcement. In Python. */
+static unsigned slave_category_bit(PyObj *category, fmi2Status status) {
+    if (category == py.none) return status_bit(status);
+    if (py.compare_ascii(category, PV_REST_CATEGORY) == 0) return 0;
+    for (size_t i = 0; i < N_CATEGORIES; i++)
+        if (py.compare_ascii(category, PV_CATEGORIES[i].name) == 0) return PV_CATEGORIES[i].bit;
+    if (py.err_occurred()) py.err_clear(); /* not a str */
+    return status_bit(status);
+}
+
+/* Hand the messages the slave logged to its owner's host and empty the list. Messages in
+ * categories that are switched off are dropped unread. In Python. */
+static void take_messages(Slot *slot) {
+    if (!slot || !slot->messages) return;
+    ssize_t n = py.list_size(slot->messages);
+    if (n <= 0) {
+        if (n < 0) py.err_clear();
+        return;
+    }
+    Front *f = slot->owner;
+    for (ssize_t i = 0; f && i < n; i++) {
+        PyObj *item = py.list_get_item(slot->messages, i);
+        PyObj *code = item ? py.tuple_get_item(item, 0) : NULL;
+        PyObj *category = code ? py.tuple_get_item(item, 1) : NULL;
+        PyObj *text = category ? py.tuple_get_item(item, 2) : NULL;
+        long value = text ? py.long_as_long(code) : -1;
+        if (!text || value < fmi2OK || value > fmi2Fatal) {
+            py.err_clear();
+            continue;
+        }
+        fmi2Status status = (fmi2Status)value;
+        unsigned bit = slave_category_bit(category, status);
+        if (!bit) {
+            f->rest_announced = 1;
+            continue;
+        }
+        note_message(f, status);
+        if (!(f->categories & bit)) continue; /* switched off: never read */
+        PyObj *bytes = py.encode(text, "utf-8", "backslashreplace");
+        const char *chars = bytes ? py.bytes_as_string(bytes) : NULL;
+        if (chars) host_log(&f->host, f->name, status, bit, chars);
+        else py.err_clear();
+        if (bytes) py.dec_ref(bytes);
+    }
+    if (py.list_set_slice(slot->messages, 0, n, NULL) != 0) py.err_clear();
+}
+
+/* Find the slave pythonfmu made for `slot` (the slave module's FRONT_INSTANCES[name]) and
+ * keep it and its message list; 1 on success. In Python. */
+static int bind_slave(Slot *slot) {
+    if (slot->messages) py.dec_ref(slot->messages);
+    if (slot->instance) py.dec_ref(slot->instance);
+    slot->instance = slot->messages = NULL;
+    PyObj *module = py.import_module(slot->module);
+    PyObj *registry = module ? py.get_attr(module, "FRONT_INSTANCES") : NULL;
+    PyObj *instance = registry ? py.dict_get_item(registry, slot->name) : NULL;
+    if (instance) {
+        py.inc_ref(instance);
+        if (py.dict_del_item(registry, slot->name) != 0) py.err_clear();
+    }
+    PyObj *messages = instance ? py.get_attr(instance, "front_messages") : NULL;
+    if (registry) py.dec_ref(registry);
+    if (module) py.dec_ref(module);
+    if (!messages || py.list_size(messages) < 0) {
+        py.err_clear();
+        if (messages) py.dec_ref(messages);
+        if (instance) py.dec_ref(instance);
+        return 0;
+    }
+    slot->instance = instance;
+    slot->messages = messages;
+    return 1;
+}
+
 static void front_log(Front *f, fmi2Status status, const char *format, ...) {
-    char text[4096];
+    char text[PV_MESSAGE_MAX + 1];
     va_list args;
     va_start(args, format);
     vsnprintf(text, sizeof text, format, args);
     va_end(args);
-    if (status > f->logged && status <= fmi2Fatal) f->logged = status;
-    unsigned bit = category_bit(NULL, status);
+    unsigned bit = status_bit(status);
+    note_message(f, status);
     if (f->categories & bit) host_log(&f->host, f->name, status, bit, text);
 }
 
@@ -519,12 +908,16 @@ static fmi2Status catch_up(Front *f) {
     if (!f->resting) return fmi2OK;
     f->resting = 0;
     if (!(f->last_successful_time > f->rest_from)) return fmi2OK;
-    fmi2Status status = fmi2OK;
+    fmi2Status status = fmi2OK, last;
+    PythonEntry entry = enter_python();
     if (f->rest_last_point > f->rest_from)
         status = inner.doStep(f->inner, f->rest_from, f->rest_last_point - f->rest_from,
                               fmi2False);
-    if (status > fmi2Warning) return status;
-    fmi2Status last = inner.doStep(f->inner, f->rest_last_point, f->rest_last_step, fmi2False);
+    last = status > fmi2Warning ? status
+                                : inner.doStep(f->inner, f->rest_last_point, f->rest_last_step,
+                                               fmi2False);
+    take_messages(f->slot);
+    leave_python(entry);
     return last > status ? last : status;
 }
 
@@ -647,6 +1040,190 @@ static char *uri_to_path(const char *uri, char *why, size_t size) {
     return path;
 }
 
+/* ---------------------------------------------------------------------------------------
+ * Resource folders: this build's bundle, and a path pythonfmu's binary can take
+ * ------------------------------------------------------------------------------------- */
+
+/* A resources folder this process has checked, with the path pythonfmu's binary gets. */
+typedef struct Folder {
+    char *path;
+    char alias[48]; /* "" (the path itself) or /proc/self/fd/N (the descriptor stays open) */
+    struct Folder *next;
+} Folder;
+static Folder *folders; /* guarded by load_lock */
+
+typedef struct {
+    char **names;
+    size_t n, capacity;
+} Names;
+
+static int by_name(const void *a, const void *b) {
+    return strcmp(*(char *const *)a, *(char *const *)b);
+}
+
+/* Collect the files under root/relative (relative "" at the top), as valve_tools.bundle
+ * counts them: every regular file but PV_DIGEST_FILE, no __pycache__ folder. */
+static int collect_files(const char *root, const char *relative, Names *names, int depth) {
+    char folder[PATH_MAX];
+    if (snprintf(folder, sizeof folder, "%s%s%s", root, *relative ? "/" : "", relative) >=
+            (int)sizeof folder || depth > 16)
+        return 0;
+    DIR *dir = opendir(folder);
+    if (!dir) return 0;
+    int ok = 1;
+    struct dirent *entry;
+    while (ok && (entry = readdir(dir)) != NULL) {
+        const char *name = entry->d_name;
+        if (!strcmp(name, ".") || !strcmp(name, "..") ||
+            (!*relative && !strcmp(name, PV_DIGEST_FILE)))
+            continue;
+        char path[PATH_MAX], child[PATH_MAX];
+        struct stat st;
+        if (snprintf(path, sizeof path, "%s/%s", folder, name) >= (int)sizeof path ||
+            snprintf(child, sizeof child, "%s%s%s", relative, *relative ? "/" : "", name) >=
+                (int)sizeof child || stat(path, &st) != 0) {
+            ok = 0;
+        } else if (S_ISDIR(st.st_mode)) {
+            if (strcmp(name, "__pycache__") != 0) ok = collect_files(root, child, names, depth + 1);
+        } else if (S_ISREG(st.st_mode)) {
+            if (names->n == names->capacity) {
+                size_t capacity = names->capacity ? 2 * names->capacity : 64;
+                char **grown = capacity < 65536 ? realloc(names->names, capacity * sizeof *grown)
+                                                : NULL;
+                if (!grown) ok = 0;
+                else names->names = grown, names->capacity = capacity;
+            }
+            if (ok && !(names->names[names->n++] = strdup(child))) names->n--, ok = 0;
+        }
+    }
+    closedir(dir);
+    return ok;
+}
+
+/* SHA-256 of the GUID and the files of `resources` (valve_tools.bundle.bundle_digest):
+ * guid NUL, then per file in byte order of its relative path: path NUL size NUL content. */
+static int resources_digest(const char *resources, char hex[65]) {
+    Names names = {NULL, 0, 0};
+    int ok = collect_files(resources, "", &names, 0);
+    Sha256 sha;
+    sha256_init(&sha);
+    sha256_update(&sha, PV_GUID, sizeof PV_GUID); /* with its NUL */
+    if (ok) qsort(names.names, names.n, sizeof *names.names, by_name);
+    for (size_t i = 0; ok && i < names.n; i++) {
+        char path[PATH_MAX], size_text[32];
+        snprintf(path, sizeof path, "%s/%s", resources, names.names[i]);
+        FILE *file = fopen(path, "rb");
+        struct stat st;
+        if (!file || fstat(fileno(file), &st) != 0) {
+            ok = 0;
+        } else {
+            sha256_update(&sha, names.names[i], strlen(names.names[i]) + 1);
+            int n = snprintf(size_text, sizeof size_text, "%lld", (long long)st.st_size);
+            sha256_update(&sha, size_text, (size_t)n + 1);
+            unsigned char buffer[16384];
+            size_t got;
+            while ((got = fread(buffer, 1, sizeof buffer, file)) > 0)
+                sha256_update(&sha, buffer, got);
+            ok = !ferror(file);
+        }
+        if (file) fclose(file);
+    }
+    for (size_t i = 0; i < names.n; i++) free(names.names[i]);
+    free(names.names);
+    if (ok) sha256_hex(&sha, hex);
+    return ok;
+}
+
+/* 1 if pythonfmu's binary can be given `path` as it is: it must be UTF-8 (pythonfmu and the
+ * slave pass it through PyUnicode_FromString), and pythonfmu replaces "%20" by a space and
+ * removes "file://" wherever they appear. */
+static int python_takes_path(const char *path) {
+    return utf8_error(path) < 0 && !strchr(path, '%') && !strstr(path, "file:");
+}
+
+/* Check that `resources` holds this build's bundle and find the path pythonfmu's binary is
+ * to get for it (`alias`, PATH_MAX); 0 with `why` set if it does not. Once per folder. */
+static int check_folder(const char *resources, char *alias, char *why, size_t size) {
+    pthread_mutex_lock(&load_lock);
+    Folder *folder = folders;
+    while (folder && strcmp(folder->path, resources) != 0) folder = folder->next;
+    pthread_mutex_unlock(&load_lock);
+    if (folder) {
+        snprintf(alias, PATH_MAX, "%s", *folder->alias ? folder->alias : resources);
+        return 1;
+    }
+    char path[PATH_MAX + 64], recorded[80] = "", computed[65];
+    snprintf(path, sizeof path, "%s/%s", resources, PV_DIGEST_FILE);
+    FILE *file = fopen(path, "r");
+    if (file) {
+        if (!fgets(recorded, sizeof recorded, file)) *recorded = '\0';
+        fclose(file);
+        recorded[strcspn(recorded, "\r\n")] = '\0';
+    }
+    if (!*recorded) {
+        snprintf(why, size, "it has no %s: not the resources of this valve FMU's build",
+                 PV_DIGEST_FILE);
+        return 0;
+    }
+    if (strcmp(recorded, PV_BUNDLE_DIGEST) != 0) {
+        snprintf(why, size, "they are the resources of another build (bundle digest %.16s..., "
+                 "this binary's is %.16s...): use the binary of the FMU they came from",
+                 recorded, PV_BUNDLE_DIGEST);
+        return 0;
+    }
+    if (!resources_digest(resources, computed)) {
+        snprintf(why, size, "its files cannot be read");
+        return 0;
+    }
+    if (strcmp(computed, PV_BUNDLE_DIGEST) != 0) {
+        snprintf(why, size, "its files are not the ones this build wrote (their digest is "
+                 "%.16s..., the build's %.16s...): files were changed, added or removed "
+                 "after the FMU was built; extract the FMU again", computed, PV_BUNDLE_DIGEST);
+        return 0;
+    }
+    if (!(folder = calloc(1, sizeof *folder)) || !(folder->path = strdup(resources))) {
+        free(folder);
+        snprintf(why, size, "out of memory");
+        return 0;
+    }
+    if (!python_takes_path(resources)) {
+        int fd = open(resources, O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+        snprintf(folder->alias, sizeof folder->alias, "/proc/self/fd/%d", fd);
+        if (fd < 0 || !is_file(strcat(strcpy(path, folder->alias), "/slavemodule.txt"))) {
+            snprintf(why, size, "its path cannot be given to Python as it is (it is not UTF-8, "
+                     "or holds '%%' or \"file:\"), and /proc/self/fd, through which it would "
+                     "be, is not available");
+            if (fd >= 0) close(fd);
+            free(folder->path);
+            free(folder);
+            return 0;
+        }
+    }
+    snprintf(alias, PATH_MAX, "%s", *folder->alias ? folder->alias : resources);
+    pthread_mutex_lock(&load_lock);
+    folder->next = folders;
+    folders = folder;
+    pthread_mutex_unlock(&load_lock);
+    return 1;
+}
+
+/* The slave module slavemodule.txt names (a Python identifier), or 0. */
+static int slave_module(const char *resources, char *module, size_t size) {
+    char path[PATH_MAX + 32];
+    snprintf(path, sizeof path, "%s/slavemodule.txt", resources);
+    FILE *file = fopen(path, "r");
+    if (!file) return 0;
+    int ok = fgets(module, (int)size, file) != NULL;
+    fclose(file);
+    if (!ok) return 0;
+    module[strcspn(module, "\r\n")] = '\0';
+    for (const char *p = module; *p; p++)
+        if (!isalnum((unsigned char)*p) && *p != '_') return 0;
+    return *module != '\0';
+}
+
+/* --- the pool of slots --------------------------------------------------------------- */
+
 /* A pooled slot for `resources`, or NULL. */
 static Slot *take_slot(const char *resources) {
     pthread_mutex_lock(&load_lock);
@@ -663,7 +1240,11 @@ static Slot *take_slot(const char *resources) {
 }
 
 static void free_slot(Slot *slot) {
+    PythonEntry entry = enter_python();
+    if (slot->messages) py.dec_ref(slot->messages);
+    if (slot->instance) py.dec_ref(slot->instance);
     inner.freeInstance(slot->inner);
+    leave_python(entry);
     free(slot->resources);
     free(slot);
 }
@@ -684,7 +1265,6 @@ static void give_slot(Slot *slot) {
 /* At unload: free the idle slots while Python runs (a Python host has finalized its
  * interpreter before the C library's exit handlers; then the slots are left alone). */
 static void free_pool(void) {
-    IntFunction is_initialized = (IntFunction)dlsym(RTLD_DEFAULT, "Py_IsInitialized");
     pthread_mutex_lock(&load_lock);
     Slot *slot = pool;
     pool = NULL;
@@ -692,7 +1272,7 @@ static void free_pool(void) {
     pthread_mutex_unlock(&load_lock);
     while (slot) {
         Slot *next = slot->next;
-        if (is_initialized && is_initialized()) free_slot(slot);
+        if (py.is_initialized && py.is_initialized()) free_slot(slot);
         slot = next;
     }
 }
@@ -705,12 +1285,58 @@ const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
+/* A slot running a fresh slave for `f`: from the pool (fmi2Reset), or a new instance of
+ * pythonfmu's binary; NULL if neither works. */
+static Slot *slot_for(Front *f, const char *resources, const char *alias, fmi2Boolean visible) {
+    Slot *slot = take_slot(resources);
+    if (slot) { /* a pooled instance: fmi2Reset gives a fresh slave with the defaults */
+        fmi2Status s;
+        slot->owner = f;
+        IN_PYTHON(slot, s, inner.reset(slot->inner) > fmi2Warning ? fmi2Error
+                           : bind_slave(slot)                     ? fmi2OK
+                                                                  : fmi2Error);
+        if (s == fmi2OK) return slot;
+        slot->owner = NULL; /* broken: leak it rather than touch it again */
+        f->logged = fmi2OK;
+    }
+    if (!(slot = calloc(1, sizeof *slot)) || !(slot->resources = strdup(resources)) ||
+        !slave_module(resources, slot->module, sizeof slot->module)) {
+        if (slot) free(slot->resources);
+        free(slot);
+        return NULL;
+    }
+    pthread_mutex_lock(&load_lock);
+    snprintf(slot->name, sizeof slot->name, "%s%u", PV_FRONT_PREFIX, ++slots_made);
+    pthread_mutex_unlock(&load_lock);
+    slot->to_inner.logger = forward_log;
+    slot->to_inner.componentEnvironment = slot;
+    slot->owner = f;
+    int bound = 0;
+    PythonEntry entry = enter_python();
+    slot->inner = inner.instantiate(slot->name, fmi2CoSimulation, PV_GUID, alias,
+                                    &slot->to_inner, visible, fmi2True);
+    if (slot->inner) bound = bind_slave(slot);
+    take_messages(slot);
+    leave_python(entry);
+    if (!slot->inner || !bound || f->logged >= fmi2Error) {
+        if (slot->inner && f->logged < fmi2Fatal) {
+            slot->owner = NULL;
+            free_slot(slot);
+        } else { /* after pythonfmu's fmi2Fatal its instance may be corrupt: leak it */
+            free(slot->resources);
+            free(slot);
+        }
+        return NULL;
+    }
+    return slot;
+}
+
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                               fmi2Boolean loggingOn) {
     const char *name = instanceName ? instanceName : "";
-    char why[8192];
+    char why[8192], alias[PATH_MAX];
     if (fmuType != fmi2CoSimulation) {
         host_logf(functions, name, fmi2Error, "fmi2Instantiate: this FMU supports "
                   "co-simulation only (fmuType = %d, expected fmi2CoSimulation = %d)",
@@ -718,24 +1344,25 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     if (!fmuGUID || strcmp(fmuGUID, PV_GUID) != 0) {
-        host_logf(functions, name, fmi2Error, "fmi2Instantiate: GUID \"%s\" does not match "
-                  "this FMU's \"%s\" (is the modelDescription.xml from another FMU?)",
+        host_logf(functions, name, fmi2Error, "fmi2Instantiate: GUID \"%.2000s\" does not "
+                  "match this FMU's \"%s\" (is the modelDescription.xml from another FMU?)",
                   fmuGUID ? fmuGUID : "(NULL)", PV_GUID);
         return NULL;
     }
     char *resources = uri_to_path(fmuResourceLocation, why, sizeof why);
     if (!resources) {
-        host_logf(functions, name, fmi2Error, "fmi2Instantiate: %s", why);
+        host_logf(functions, name, fmi2Error, "fmi2Instantiate: %.4000s", why);
         return NULL;
     }
     char probe[PATH_MAX + 32];
     snprintf(probe, sizeof probe, "%s/slavemodule.txt", resources);
-    if (!is_directory(resources) || !is_file(probe) || strstr(resources, "%20")) {
-        host_logf(functions, name, fmi2Error, "fmi2Instantiate: the resource location \"%s\" "
-                  "is not this FMU's resources folder (%s)", fmuResourceLocation,
+    int found = is_directory(resources) && is_file(probe);
+    if (!found || !check_folder(resources, alias, why, sizeof why)) {
+        host_logf(functions, name, fmi2Error, "fmi2Instantiate: the resource location "
+                  "\"%.4000s\" is not this FMU's resources folder (%s)", fmuResourceLocation,
                   !is_directory(resources) ? "no such folder"
-                  : !is_file(probe)        ? "it has no slavemodule.txt"
-                                           : "pythonfmu cannot load a path containing \"%20\"");
+                  : !found                 ? "it has no slavemodule.txt"
+                                           : why);
         free(resources);
         return NULL;
     }
@@ -756,43 +1383,17 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (functions) f->host = *functions;
     f->logging_on = loggingOn;
     f->categories = loggingOn ? CAT_ALL : CAT_ALWAYS;
-    Slot *slot = take_slot(resources);
-    if (slot) { /* a pooled instance: fmi2Reset gives a fresh slave with the defaults */
-        slot->owner = f;
-        if (inner.reset(slot->inner) > fmi2Warning) {
-            slot->owner = NULL; /* broken: leak it rather than touch it again */
-            slot = NULL;
-            f->logged = fmi2OK;
-        }
-    }
-    if (!slot && (slot = calloc(1, sizeof *slot)) && (slot->resources = strdup(resources))) {
-        slot->to_inner.logger = forward_log;
-        slot->to_inner.componentEnvironment = slot;
-        slot->owner = f;
-        slot->inner = inner.instantiate(name, fmuType, fmuGUID, resources, &slot->to_inner,
-                                        visible, fmi2True);
-    }
+    f->slot = slot_for(f, resources, alias, visible);
     free(resources);
-    f->slot = slot;
-    f->inner = slot ? slot->inner : NULL;
-    if (f->inner) { /* a call with nothing to get hands over what __init__ logged */
-        fmi2ValueReference none = 0;
-        fmi2Real nothing = 0.0;
-        inner.getReal(f->inner, &none, 0, &nothing);
-    }
-    if (!f->inner || f->logged >= fmi2Error) {
+    if (!f->slot) {
         front_log(f, fmi2Error, "fmi2Instantiate: the Python model could not be instantiated "
                   "(%s)", python_description);
-        if (f->inner && f->logged < fmi2Fatal) inner.freeInstance(f->inner);
-        if (slot) {
-            free(slot->resources);
-            free(slot);
-        }
         f->magic = 0;
         free(f->name);
         free(f);
         return NULL;
     }
+    f->inner = f->slot->inner;
     f->state = INSTANTIATED;
     return f;
 }
@@ -817,7 +1418,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
         unsigned bit = 0;
         for (size_t j = 0; categories[i] && j < N_CATEGORIES; j++)
             if (strcmp(categories[i], PV_CATEGORIES[j].name) == 0) bit = PV_CATEGORIES[j].bit;
-        REQUIRE(bit, "fmi2SetDebugLogging: unknown log category \"%s\" (this FMU has "
+        REQUIRE(bit, "fmi2SetDebugLogging: unknown log category \"%.200s\" (this FMU has "
                 "logEvents, logStatusWarning, logStatusDiscard, logStatusError, "
                 "logStatusFatal)", categories[i] ? categories[i] : "(NULL)")
         bits |= bit;
@@ -836,8 +1437,9 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
             startTime)
     REQUIRE(!stopTimeDefined || stopTime >= startTime, "fmi2SetupExperiment: stopTime = %g s "
             "is before startTime = %g s", stopTime, startTime)
-    fmi2Status s = inner.setupExperiment(f->inner, toleranceDefined, tolerance, startTime,
-                                         stopTimeDefined, stopTime);
+    fmi2Status s;
+    IN_PYTHON(f->slot, s, inner.setupExperiment(f->inner, toleranceDefined, tolerance,
+                                                 startTime, stopTimeDefined, stopTime));
     f->experiment_set = 1;
     f->start_time = f->last_successful_time = startTime;
     return finish(f, s);
@@ -847,14 +1449,18 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     BEGIN("fmi2EnterInitializationMode", INSTANTIATED)
     REQUIRE(f->experiment_set, "fmi2EnterInitializationMode: call fmi2SetupExperiment first "
             "(FMI 2.0 section 2.1.6)")
-    fmi2Status s = finish(f, inner.enterInitializationMode(f->inner));
+    fmi2Status s;
+    IN_PYTHON(f->slot, s, inner.enterInitializationMode(f->inner));
+    s = finish(f, s);
     if (s <= fmi2Warning) f->state = INITIALIZATION;
     return s;
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     BEGIN("fmi2ExitInitializationMode", INITIALIZATION)
-    fmi2Status s = finish(f, inner.exitInitializationMode(f->inner));
+    fmi2Status s;
+    IN_PYTHON(f->slot, s, inner.exitInitializationMode(f->inner));
+    s = finish(f, s);
     if (s <= fmi2Warning) f->state = STEP_COMPLETE;
     return s;
 }
@@ -863,7 +1469,8 @@ fmi2Status fmi2Terminate(fmi2Component c) {
     BEGIN("fmi2Terminate", STEP_COMPLETE | STEP_FAILED)
     fmi2Status s = finish(f, catch_up(f));
     if (s > fmi2Warning) return s;
-    s = finish(f, inner.terminate(f->inner));
+    IN_PYTHON(f->slot, s, inner.terminate(f->inner));
+    s = finish(f, s);
     if (s <= fmi2Warning) f->state = TERMINATED;
     return s;
 }
@@ -872,7 +1479,18 @@ fmi2Status fmi2Reset(fmi2Component c) {
     BEGIN("fmi2Reset", ANY_LIVE)
     f->resting = 0;
     forget_values(f);
-    fmi2Status s = finish(f, inner.reset(f->inner));
+    fmi2Status s;
+    int bound = 0;
+    PythonEntry entry = enter_python();
+    s = inner.reset(f->inner);
+    if (s <= fmi2Warning) bound = bind_slave(f->slot);
+    take_messages(f->slot);
+    leave_python(entry);
+    if (s <= fmi2Warning && !bound) {
+        front_log(f, fmi2Error, "fmi2Reset: the new Python slave offers the front no messages");
+        s = fmi2Error;
+    }
+    s = finish(f, s);
     if (s <= fmi2Warning) {
         f->state = INSTANTIATED;
         f->experiment_set = 0;
@@ -886,10 +1504,19 @@ fmi2Status fmi2Reset(fmi2Component c) {
     BEGIN(function, allowed)                                                                \
     if (nvr == 0) return fmi2OK;                                                            \
     REQUIRE(vr && value, "%s: vr or value is NULL (nvr = %zu)", function, nvr)             \
-    return finish(f, call);
+    fmi2Status s_;                                                                          \
+    IN_PYTHON(f->slot, s_, call);                                                           \
+    return finish(f, s_);
 
 /* For a setter: the slave catches up with the time first; the setter runs if that worked. */
-#define catch_up_then(call) (finish(f, catch_up(f)) > fmi2Warning ? fmi2Error : (call))
+#define SETTER(function, call)                                                              \
+    BEGIN(function, SETTABLE)                                                               \
+    if (nvr == 0) return fmi2OK;                                                            \
+    REQUIRE(vr && value, "%s: vr or value is NULL (nvr = %zu)", function, nvr)             \
+    fmi2Status s_ = finish(f, catch_up(f));                                                 \
+    if (s_ > fmi2Warning) return s_;                                                        \
+    IN_PYTHON(f->slot, s_, call);                                                           \
+    return finish(f, s_);
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        fmi2Real value[]) {
@@ -919,19 +1546,20 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     if (all_known(f, vr, nvr, value)) return fmi2OK; /* the values it has: nothing changes */
     fmi2Status s = finish(f, catch_up(f));
     if (s > fmi2Warning) return s;
-    s = finish(f, inner.setReal(f->inner, vr, nvr, value));
+    IN_PYTHON(f->slot, s, inner.setReal(f->inner, vr, nvr, value));
+    s = finish(f, s);
     remember_values(f, vr, nvr, value, s == fmi2OK);
     return s;
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[]) {
-    VALUES("fmi2SetInteger", SETTABLE, catch_up_then(inner.setInteger(f->inner, vr, nvr, value)))
+    SETTER("fmi2SetInteger", inner.setInteger(f->inner, vr, nvr, value))
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Boolean value[]) {
-    VALUES("fmi2SetBoolean", SETTABLE, catch_up_then(inner.setBoolean(f->inner, vr, nvr, value)))
+    SETTER("fmi2SetBoolean", inner.setBoolean(f->inner, vr, nvr, value))
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -939,11 +1567,17 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     BEGIN("fmi2SetString", SETTABLE)
     if (nvr == 0) return fmi2OK;
     REQUIRE(vr && value, "fmi2SetString: vr or value is NULL (nvr = %zu)", nvr)
-    for (size_t i = 0; i < nvr; i++)
+    for (size_t i = 0; i < nvr; i++) {
         REQUIRE(value[i], "fmi2SetString: value[%zu] is NULL", i)
+        long bad = utf8_error(value[i]);
+        REQUIRE(bad < 0, "fmi2SetString: value[%zu] (valueReference %u) is not UTF-8 (byte "
+                "%ld is 0x%02X); the value is not taken", i, vr[i], bad,
+                bad < 0 ? 0 : ((const unsigned char *)value[i])[bad])
+    }
     fmi2Status s = finish(f, catch_up(f));
     if (s > fmi2Warning) return s;
-    return finish(f, inner.setString(f->inner, vr, nvr, value));
+    IN_PYTHON(f->slot, s, inner.setString(f->inner, vr, nvr, value));
+    return finish(f, s);
 }
 
 /* --- FMU states ------------------------------------------------------------------------ */
@@ -953,29 +1587,44 @@ static FrontState *checked_state(fmi2FMUstate state) {
     return (s && s->magic == PV_STATE_MAGIC) ? s : NULL;
 }
 
+/* Free pythonfmu's state `*state` (in Python). */
+static void free_inner_state(Front *f, fmi2FMUstate *state) {
+    fmi2Status ignored;
+    IN_PYTHON(f->slot, ignored, inner.freeFMUstate(f->inner, state));
+    (void)ignored;
+}
+
+/* Put pythonfmu's state `taken` and the front's part `from` into *state (a new FrontState
+ * or the one it names, whose old content is freed: FMI 2.0 section 2.1.8); 0 if out of
+ * memory (then `taken` is freed). */
+static int store_state(Front *f, fmi2FMUstate *state, FrontState *s, fmi2FMUstate taken,
+                       const FrontState *from) {
+    if (!s && !(s = calloc(1, sizeof *s))) {
+        free_inner_state(f, &taken);
+        return 0;
+    }
+    if (s->inner) free_inner_state(f, &s->inner);
+    *s = *from;
+    s->magic = PV_STATE_MAGIC;
+    s->inner = taken;
+    *state = s;
+    return 1;
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
     BEGIN("fmi2GetFMUstate", ANY_LIVE)
     REQUIRE(state, "fmi2GetFMUstate: state is NULL")
     FrontState *s = checked_state(*state);
-    if (*state && !s) {
-        front_log(f, fmi2Error, "fmi2GetFMUstate: *state is not a state of this FMU");
-        return finish(f, fmi2Error);
-    }
+    REQUIRE(!*state || s, "fmi2GetFMUstate: *state is not a state of this FMU")
     fmi2Status status = finish(f, catch_up(f));
     if (status > fmi2Warning) return status;
     fmi2FMUstate taken = NULL;
-    status = finish(f, inner.getFMUstate(f->inner, &taken));
+    IN_PYTHON(f->slot, status, inner.getFMUstate(f->inner, &taken));
+    status = finish(f, status);
     if (status > fmi2Warning) return status;
-    if (!s && !(s = calloc(1, sizeof *s))) {
-        inner.freeFMUstate(f->inner, &taken);
-        front_log(f, fmi2Error, "fmi2GetFMUstate: out of memory");
-        return finish(f, fmi2Error);
-    }
-    if (s->inner) inner.freeFMUstate(f->inner, &s->inner); /* overwritten: FMI 2.0 2.1.8 */
-    s->magic = PV_STATE_MAGIC;
-    s->state = f->state;
-    s->inner = taken;
-    *state = s;
+    FrontState now = {PV_STATE_MAGIC, f->state, f->experiment_set, f->start_time,
+                      f->last_successful_time, NULL};
+    REQUIRE(store_state(f, state, s, taken, &now), "fmi2GetFMUstate: out of memory")
     return status;
 }
 
@@ -985,8 +1634,15 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
     REQUIRE(s, "fmi2SetFMUstate: not a state of this FMU")
     f->resting = 0; /* the restored state replaces the slave's time and values */
     forget_values(f);
-    fmi2Status status = finish(f, inner.setFMUstate(f->inner, s->inner));
-    if (status <= fmi2Warning) f->state = s->state;
+    fmi2Status status;
+    IN_PYTHON(f->slot, status, inner.setFMUstate(f->inner, s->inner));
+    status = finish(f, status);
+    if (status <= fmi2Warning) {
+        f->state = s->state;
+        f->experiment_set = s->experiment_set;
+        f->start_time = s->start_time;
+        f->last_successful_time = s->last_successful_time;
+    }
     return status;
 }
 
@@ -995,25 +1651,46 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     if (!state || !*state) return fmi2OK;
     FrontState *s = checked_state(*state);
     REQUIRE(s, "fmi2FreeFMUstate: not a state of this FMU")
-    fmi2Status status = finish(f, inner.freeFMUstate(f->inner, &s->inner));
+    fmi2Status status;
+    IN_PYTHON(f->slot, status, inner.freeFMUstate(f->inner, &s->inner));
     s->magic = 0;
     free(s);
     *state = NULL;
-    return status;
+    return finish(f, status);
 }
 
-/* Serialized: a header (magic, version, FMI state, GUID), then pythonfmu's bytes. */
-#define HEADER_TEXT "poppet-valve FMU state 1\n"
-#define HEADER_SIZE (sizeof HEADER_TEXT - 1 + 4 + 64)
+/* Serialized (valve_tools.bundle.STATE_HEADER_*): a header, then pythonfmu's bytes (the
+ * slave's state as JSON). The header: HEADER_TEXT; 4 bytes: the FMI state it was taken in,
+ * whether the experiment was set up, 0, 0; this FMU's GUID in 64 bytes (NUL-padded); the
+ * start time and the last successful time as IEEE 754 doubles, little-endian. */
+#define HEADER_TEXT "poppet-valve FMU state 2\n"
+#define HEADER_GUID (sizeof HEADER_TEXT - 1 + 4)
+#define HEADER_TIMES (HEADER_GUID + 64)
+#define HEADER_SIZE (HEADER_TIMES + 16)
+
+static void put_double(unsigned char *out, double value) {
+    uint64_t bits;
+    memcpy(&bits, &value, sizeof bits);
+    for (int i = 0; i < 8; i++) out[i] = (unsigned char)(bits >> (8 * i));
+}
+
+static double get_double(const unsigned char *in) {
+    uint64_t bits = 0;
+    for (int i = 0; i < 8; i++) bits |= (uint64_t)in[i] << (8 * i);
+    double value;
+    memcpy(&value, &bits, sizeof value);
+    return value;
+}
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
     BEGIN("fmi2SerializedFMUstateSize", ANY_LIVE)
     FrontState *s = checked_state(state);
     REQUIRE(s && size, "fmi2SerializedFMUstateSize: not a state of this FMU, or size is NULL")
     size_t n = 0;
-    fmi2Status status = finish(f, inner.serializedFMUstateSize(f->inner, s->inner, &n));
+    fmi2Status status;
+    IN_PYTHON(f->slot, status, inner.serializedFMUstateSize(f->inner, s->inner, &n));
     *size = n + HEADER_SIZE;
-    return status;
+    return finish(f, status);
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[],
@@ -1022,16 +1699,41 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte b
     FrontState *s = checked_state(state);
     REQUIRE(s && bytes, "fmi2SerializeFMUstate: not a state of this FMU, or bytes is NULL")
     size_t n = 0;
-    fmi2Status status = finish(f, inner.serializedFMUstateSize(f->inner, s->inner, &n));
+    fmi2Status status;
+    IN_PYTHON(f->slot, status, inner.serializedFMUstateSize(f->inner, s->inner, &n));
+    status = finish(f, status);
     if (status > fmi2Warning) return status;
     REQUIRE(size == n + HEADER_SIZE, "fmi2SerializeFMUstate: size = %zu, expected %zu "
             "(fmi2SerializedFMUstateSize)", size, n + HEADER_SIZE)
-    memset(bytes, 0, HEADER_SIZE);
-    memcpy(bytes, HEADER_TEXT, sizeof HEADER_TEXT - 1);
-    unsigned char *mode = (unsigned char *)bytes + sizeof HEADER_TEXT - 1;
-    mode[0] = (unsigned char)s->state;
-    strncpy((char *)mode + 4, PV_GUID, 63);
-    return finish(f, inner.serializeFMUstate(f->inner, s->inner, bytes + HEADER_SIZE, n));
+    unsigned char *head = (unsigned char *)bytes;
+    memset(head, 0, HEADER_SIZE);
+    memcpy(head, HEADER_TEXT, sizeof HEADER_TEXT - 1);
+    head[sizeof HEADER_TEXT - 1] = (unsigned char)s->state;
+    head[sizeof HEADER_TEXT] = (unsigned char)(s->experiment_set != 0);
+    strncpy((char *)head + HEADER_GUID, PV_GUID, 63);
+    put_double(head + HEADER_TIMES, s->start_time);
+    put_double(head + HEADER_TIMES + 8, s->last_successful_time);
+    IN_PYTHON(f->slot, status, inner.serializeFMUstate(f->inner, s->inner, bytes + HEADER_SIZE,
+                                                        n));
+    return finish(f, status);
+}
+
+/* Why the slave will not restore the state pythonfmu deserialized (the {"invalid": why}
+ * that _fmu_state_from_bytes returns), malloc'd; NULL if it is a state. In Python. */
+static char *state_refusal(fmi2FMUstate made) {
+    PyObj *state = (PyObj *)made;
+    if (!state || py.dict_size(state) < 0) {
+        py.err_clear();
+        return strdup("the slave did not make a state of them");
+    }
+    PyObj *why = py.dict_get_item(state, "invalid");
+    if (!why) return NULL;
+    PyObj *bytes = py.encode(why, "utf-8", "backslashreplace");
+    const char *text = bytes ? py.bytes_as_string(bytes) : NULL;
+    char *copy = strdup(text ? text : "the state is not usable");
+    if (!text) py.err_clear();
+    if (bytes) py.dec_ref(bytes);
+    return copy;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
@@ -1039,37 +1741,54 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     BEGIN("fmi2DeSerializeFMUstate", ANY_LIVE)
     REQUIRE(serializedState && state, "fmi2DeSerializeFMUstate: serializedState or state is "
             "NULL")
-    REQUIRE(size > HEADER_SIZE && memcmp(serializedState, HEADER_TEXT,
-                                         sizeof HEADER_TEXT - 1) == 0,
-            "fmi2DeSerializeFMUstate: the %zu bytes are not a serialized state of this FMU",
-            size)
-    const unsigned char *mode = (const unsigned char *)serializedState + sizeof HEADER_TEXT - 1;
+    const unsigned char *head = (const unsigned char *)serializedState;
+    REQUIRE(size > HEADER_SIZE && memcmp(head, HEADER_TEXT, sizeof HEADER_TEXT - 1) == 0,
+            "fmi2DeSerializeFMUstate: the %zu bytes are not a serialized state of this FMU "
+            "(they do not begin with its header, \"poppet-valve FMU state 2\")", size)
     char guid[64];
-    memcpy(guid, mode + 4, 63);
+    memcpy(guid, head + HEADER_GUID, 63);
     guid[63] = '\0';
     REQUIRE(strcmp(guid, PV_GUID) == 0, "fmi2DeSerializeFMUstate: the state belongs to the "
             "FMU with GUID \"%s\", not to this one (\"%s\")", guid, PV_GUID)
-    State taken_in = (State)mode[0];
-    REQUIRE(taken_in == INSTANTIATED || taken_in == INITIALIZATION ||
-                taken_in == STEP_COMPLETE || taken_in == STEP_FAILED ||
-                taken_in == TERMINATED || taken_in == ERROR,
-            "fmi2DeSerializeFMUstate: the state names an unknown FMI state (%d)", mode[0])
+    FrontState taken = {PV_STATE_MAGIC, (State)head[sizeof HEADER_TEXT - 1],
+                        head[sizeof HEADER_TEXT], get_double(head + HEADER_TIMES),
+                        get_double(head + HEADER_TIMES + 8), NULL};
+    REQUIRE(taken.state == INSTANTIATED || taken.state == INITIALIZATION ||
+                taken.state == STEP_COMPLETE || taken.state == STEP_FAILED ||
+                taken.state == TERMINATED || taken.state == ERROR,
+            "fmi2DeSerializeFMUstate: the state names an unknown FMI state (%d)", (int)taken.state)
+    REQUIRE(head[sizeof HEADER_TEXT] <= 1 && !head[sizeof HEADER_TEXT + 1] &&
+                !head[sizeof HEADER_TEXT + 2] && isfinite(taken.start_time) &&
+                isfinite(taken.last_successful_time) &&
+                taken.last_successful_time >= taken.start_time,
+            "fmi2DeSerializeFMUstate: the header of the state is damaged (flags %d %d %d, start "
+            "time %g s, last successful time %g s)", head[sizeof HEADER_TEXT],
+            head[sizeof HEADER_TEXT + 1], head[sizeof HEADER_TEXT + 2], taken.start_time,
+            taken.last_successful_time)
     FrontState *s = checked_state(*state);
     REQUIRE(!*state || s, "fmi2DeSerializeFMUstate: *state is not a state of this FMU")
     fmi2FMUstate made = NULL;
-    fmi2Status status = finish(f, inner.deSerializeFMUstate(f->inner, serializedState + HEADER_SIZE,
-                                                            size - HEADER_SIZE, &made));
-    if (status > fmi2Warning) return status;
-    if (!s && !(s = calloc(1, sizeof *s))) {
+    fmi2Status status;
+    char *refusal = NULL;
+    PythonEntry entry = enter_python();
+    status = inner.deSerializeFMUstate(f->inner, serializedState + HEADER_SIZE,
+                                       size - HEADER_SIZE, &made);
+    if (status <= fmi2Warning && (refusal = state_refusal(made)) != NULL)
         inner.freeFMUstate(f->inner, &made);
-        front_log(f, fmi2Error, "fmi2DeSerializeFMUstate: out of memory");
+    take_messages(f->slot);
+    leave_python(entry);
+    status = finish(f, status);
+    if (status > fmi2Warning) {
+        free(refusal);
+        return status;
+    }
+    if (refusal) {
+        front_log(f, fmi2Error, "fmi2DeSerializeFMUstate: the %zu bytes are not a state of "
+                  "this FMU that can be restored: %s; no state is made", size, refusal);
+        free(refusal);
         return finish(f, fmi2Error);
     }
-    if (s->inner) inner.freeFMUstate(f->inner, &s->inner);
-    s->magic = PV_STATE_MAGIC;
-    s->state = taken_in;
-    s->inner = made;
-    *state = s;
+    REQUIRE(store_state(f, state, s, made, &taken), "fmi2DeSerializeFMUstate: out of memory")
     return status;
 }
 
@@ -1093,8 +1812,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     fmi2Status status = finish(f, catch_up(f));
     if (status > fmi2Warning) return status;
     f->rest_announced = 0;
-    status = finish(f, inner.doStep(f->inner, currentCommunicationPoint, communicationStepSize,
-                                    noSetFMUStatePriorToCurrentPoint));
+    IN_PYTHON(f->slot, status, inner.doStep(f->inner, currentCommunicationPoint,
+                                            communicationStepSize,
+                                            noSetFMUStatePriorToCurrentPoint));
+    status = finish(f, status);
     if (status <= fmi2Warning) {
         f->last_successful_time = currentCommunicationPoint + communicationStepSize;
         if (f->rest_announced && status == fmi2OK) {
@@ -1106,7 +1827,6 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     }
     return status;
 }
-
 fmi2Status fmi2CancelStep(fmi2Component c) {
     BEGIN("fmi2CancelStep", 0)
     return fmi2Error;

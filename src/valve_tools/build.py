@@ -58,7 +58,7 @@ Importing the class, rather than defining it here, also stops pythonfmu from cre
 class (and leaking it) at every fmi2Instantiate.
 """
 
-from {package}.poppet_valve import PoppetValve  # noqa: F401
+from {package}.poppet_valve import FRONT_INSTANCES, PoppetValve  # noqa: F401
 
 # pythonfmu 0.7.0's binary runs this module's code again at every fmi2Instantiate, in this
 # module's namespace, and then releases one reference to that namespace too many
@@ -121,6 +121,7 @@ def _check_contents(fmu_path, package, with_front):
         names = set(zf.namelist())
     required = {"modelDescription.xml", LINUX_BINARY, DOCUMENTATION,
                 f"resources/{bundle.slave_module(package)}.py", "resources/slavemodule.txt",
+                f"resources/{bundle.DIGEST_FILE}",
                 bundle.member(package, SLAVE_SCRIPT), bundle.member(package, "__init__.py"),
                 bundle.member(package, MODEL_PACKAGE, "__init__.py"),
                 bundle.member(package, *bundle.CALIBRATION)}
@@ -146,10 +147,18 @@ def _repack(source, target, members):
             dst.writestr(info, data, compress_type=zipfile.ZIP_DEFLATED)
 
 
-def _front(guid, tmp, pythonfmu_binary):
+def _resources_digest(archive, guid):
+    """The bundle digest of the resources in the zip ``archive`` (``bundle.bundle_digest``)."""
+    files = {info.filename[len("resources/"):]: archive.read(info)
+             for info in archive.infolist()
+             if info.filename.startswith("resources/") and not info.is_dir()}
+    return bundle.bundle_digest(guid, files)
+
+
+def _front(guid, digest, tmp, pythonfmu_binary):
     """Members that put the front in front of pythonfmu's binary, or {} (with a warning)."""
     try:
-        library = native.compile_front(guid, tmp / "front.so")
+        library = native.compile_front(guid, tmp / "front.so", bundle_digest=digest)
     except native.CompileError as exc:
         warnings.warn(NoFrontWarning(
             f"the FMU is built without its native front ({exc}). Its Linux binary is "
@@ -189,9 +198,11 @@ def build_fmu(output_path="valve.fmu", validate=True, fmu_src=FMU_SRC) -> Path:
         with zipfile.ZipFile(built) as archive:
             description = complete_model_description(archive.read("modelDescription.xml"))
             pythonfmu_binary = archive.read(LINUX_BINARY)
-        guid = ET.fromstring(description).get("guid")
-        members = {"modelDescription.xml": description}
-        members.update(_front(guid, tmp, pythonfmu_binary))
+            guid = ET.fromstring(description).get("guid")
+            digest = _resources_digest(archive, guid)
+        members = {"modelDescription.xml": description,
+                   f"resources/{bundle.DIGEST_FILE}": (digest + "\n").encode("ascii")}
+        members.update(_front(guid, digest, tmp, pythonfmu_binary))
         members[DOCUMENTATION] = render_documentation(description,
                                                       with_front=LINUX_BINARY in members)
         packed = tmp / "packed.fmu"

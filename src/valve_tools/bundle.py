@@ -7,6 +7,7 @@
     binaries/linux64/pythonfmu-export.so       pythonfmu's binary, loaded by the front
     binaries/win64/PoppetValve.dll             pythonfmu's binary (no front on Windows)
     resources/slavemodule.txt                  "valve_fmu_<digest>_slave": what pythonfmu loads
+    resources/poppet-valve-bundle.sha256       the bundle's digest (``bundle_digest``)
     resources/valve_fmu_<digest>_slave.py      imports the slave class from the package
     resources/valve_fmu_<digest>/poppet_valve.py   the adapter (fmu_src/poppet_valve.py)
     resources/valve_fmu_<digest>/valve_model/      the model (fmu_src/valve_model)
@@ -17,9 +18,15 @@
 so FMUs built from different sources get different module names and each runs its own
 code in a shared process, while FMUs built from the same sources share one copy.
 
+The bundle digest is a SHA-256 of the build's GUID and of every file in ``resources/``;
+the build writes it into ``resources/`` and compiles it into the native front, which
+refuses a resources folder whose digest, recorded or recomputed from its files, is not its
+own (the resources of another build, or files changed after the build).
+
 Standard library only: the fresh harness process imports this before any FMU.
 """
 
+import hashlib
 import json
 import zipfile
 from pathlib import Path
@@ -27,11 +34,14 @@ from pathlib import Path
 PACKAGE_PREFIX = "valve_fmu_"
 SLAVE_SUFFIX = "_slave"
 CALIBRATION = ("valve_model", "reference_calibration.json")
+#: The bundle digest's file in resources/ (valve_front.c: PV_DIGEST_FILE).
+DIGEST_FILE = "poppet-valve-bundle.sha256"
 #: A serialized FMU state (fmi2SerializeFMUstate): this header, written by the native front
-#: (valve_front.c: HEADER_TEXT, the FMI state it was taken in as 4 bytes, the GUID in 64),
-#: then pythonfmu's bytes (the slave's state as JSON).
-STATE_HEADER_TEXT = b"poppet-valve FMU state 1\n"
-STATE_HEADER_SIZE = len(STATE_HEADER_TEXT) + 4 + 64
+#: (valve_front.c: HEADER_TEXT; 4 bytes: the FMI state it was taken in, whether the
+#: experiment was set up, 0, 0; the GUID in 64; the start and last successful times as
+#: little-endian doubles), then pythonfmu's bytes (the slave's state as JSON).
+STATE_HEADER_TEXT = b"poppet-valve FMU state 2\n"
+STATE_HEADER_SIZE = len(STATE_HEADER_TEXT) + 4 + 64 + 16
 
 
 def slave_module(package):
@@ -61,6 +71,22 @@ def member(package, *parts):
 def module_names(package):
     """The FMU's modules as this process would import them: logical name -> module name."""
     return {"valve_model": f"{package}.valve_model", "poppet_valve": f"{package}.poppet_valve"}
+
+
+def bundle_digest(guid, files):
+    """The bundle digest of the resources ``files`` ({path relative to resources/: bytes})
+    of the FMU with ``guid``, as the native front recomputes it (valve_front.c:
+    resources_digest): SHA-256 of the GUID and a NUL, then per file in the order of its
+    path: path, NUL, size in decimal, NUL, content. The digest file itself and __pycache__
+    folders (Python writes them there at run time) do not count."""
+    digest = hashlib.sha256(guid.encode("utf-8") + b"\0")
+    for relative in sorted(files):
+        parts = relative.split("/")
+        if relative == DIGEST_FILE or "__pycache__" in parts[:-1]:
+            continue
+        data = files[relative]
+        digest.update(relative.encode("utf-8") + b"\0" + str(len(data)).encode() + b"\0" + data)
+    return digest.hexdigest()
 
 
 def split_state(data):

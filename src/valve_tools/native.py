@@ -6,7 +6,8 @@ README's first command installs none; a stock Linux machine with a build toolcha
 The FMI 2.0 headers are the ones fmpy ships (``fmpy/c-code``), so nothing is fetched.
 
 The front needs, at compile time, the FMU's GUID (it refuses another one at
-``fmi2Instantiate``), the file name of pythonfmu's binary beside it, and the path of the
+``fmi2Instantiate``), the bundle digest of its resources (``valve_tools.bundle``: it refuses
+other resources), the file name of pythonfmu's binary beside it, and the path of the
 shared libpython of the interpreter that builds the FMU (tried first when the host has no
 Python; see the front's comments).
 """
@@ -80,16 +81,19 @@ def _run(command):
     return proc
 
 
-def compile_front(guid, output, compiler=None):
-    """Compile the front for the FMU with ``guid`` into the shared library ``output``."""
+def compile_front(guid, output, compiler=None, bundle_digest="", python_lock=None):
+    """Compile the front for the FMU with ``guid`` and the resources of ``bundle_digest``
+    into the shared library ``output``. ``python_lock`` (0, 1, 2: see PV_PYTHON_LOCK in the
+    front) chooses how calls into Python are serialized; None is the front's default."""
     compiler = compiler or find_compiler()
     if not compiler:
         raise CompileError("no C compiler (looked for $CC, cc, gcc, clang on PATH)")
-    defines = {"PV_GUID": guid, "PV_INNER_LIBRARY": INNER_LIBRARY,
-               "PV_BUILD_LIBPYTHON": build_libpython()}
+    defines = {"PV_GUID": guid, "PV_BUNDLE_DIGEST": bundle_digest,
+               "PV_INNER_LIBRARY": INNER_LIBRARY, "PV_BUILD_LIBPYTHON": build_libpython()}
+    lock = [] if python_lock is None else [f"-DPV_PYTHON_LOCK={int(python_lock)}"]
     command = [*compiler, "-shared", "-fPIC", "-O2", "-std=c99", "-fvisibility=hidden",
                *WARNINGS, f"-I{fmi2_headers()}",
-               *(f"-D{name}={_c_string(value)}" for name, value in defines.items()),
+               *(f"-D{name}={_c_string(value)}" for name, value in defines.items()), *lock,
                "-o", str(output), str(FRONT_SOURCE), "-ldl", "-lpthread"]
     _run(command)
     return Path(output)
