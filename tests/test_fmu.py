@@ -150,7 +150,8 @@ def test_bundle_holds_model_package_without_caches(valve_fmu):
         assert required in names
     assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
     slave = zipfile.ZipFile(valve_fmu).read(f"resources/{package}_slave.py").decode()
-    assert f"from {package}.poppet_valve import PoppetValve" in slave
+    assert f"from {package}.poppet_valve import FRONT_INSTANCES, PoppetValve" in slave
+    assert f"resources/{bundle.DIGEST_FILE}" in names
 
 
 def fmpy_cli_simulate(fmu, folder, *options):

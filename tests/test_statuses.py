@@ -177,47 +177,77 @@ def _with_slave_state(data, change):
     (lambda s: s["model"].update(direction=7), "state direction = 7 must be -1, 0 or +1"),
     (lambda s: s["model"].update(t=math.nan), "state t = nan s is not finite"),
     (lambda s: s["parameters"].update(m=-1.0), "m = -1.0 kg is outside the allowed range"),
+    (lambda s: s["parameters"].update(m="1.5"), "the state's parameters 'm' = '1.5' is not a"),
     (lambda s: s["inputs"].update(p_command=math.nan), "p_command = nan Pa is outside"),
+    (lambda s: s.update(command_set=1), "the state's 'command_set' is a int"),
     (lambda s: s.update(version=99), "not a state of this FMU build"),
+    (lambda s: s.update(build="valve_fmu_000000000000"), "not a state of this FMU build"),
+    (lambda s: s.pop("inputs"), "the state has no 'inputs'"),
 ])
-def test_a_state_that_cannot_be_restored_is_an_error(valve_fmu, change, expected):
+def test_a_state_that_cannot_be_restored_is_refused_when_deserialized(valve_fmu, change,
+                                                                      expected):
+    from fmpy.fmi1 import FMICallException
     with FmuInstance(valve_fmu) as fmu:
         assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
         assert fmu.do_step(0.0, 1e-2) == "OK"
         good = serialized(fmu)
         assert fmu.do_step(1e-2, 1e-2) == "OK"
         x = fmu.get("x")
-        bad = fmu.deserialize(_with_slave_state(good, change))  # the header is this FMU's
-        assert fmu.set_state(bad) == "ERROR"
-        assert expected in errors(fmu)[-1] and "the FMU kept its previous state" in errors(fmu)[-1]
-        assert fmu.get("x") == x  # the previous state
+        with pytest.raises(FMICallException) as refused:  # the header is this FMU's
+            fmu.deserialize(_with_slave_state(good, change))
+        assert refused.value.status == 3  # fmi2Error: no state is made
+        assert expected in errors(fmu)[-1] and "no state is made" in errors(fmu)[-1]
+        assert fmu.get("x") == x  # nothing changed
         assert in_error_state(fmu)
         assert fmu.set_state(fmu.deserialize(good)) == "OK"  # a valid state leads on
         assert fmu.do_step(1e-2, 1e-2) == "OK" and fmu.get("x") == x
 
 
+def test_set_fmu_state_keeps_its_own_checks():
+    """fmi2SetFMUstate checks the state again (the slave's _set_fmu_state): a state that was
+    not deserialized here, or was changed after, is refused and the previous state kept."""
+    from poppet_valve import PoppetValve  # the source tree's adapter, outside any FMU
+    slave = PoppetValve(instance_name="unit")
+    slave.exit_initialization_mode()
+    good = slave._get_fmu_state()
+    bad = json.loads(json.dumps(good))
+    bad["model"]["x"] = 1.0
+    slave.log_queue.clear()
+    slave._set_fmu_state(bad)
+    [message] = [m.msg for m in slave.log_queue]
+    assert "state x = 1.0 m is outside" in message and "kept its previous state" in message
+    assert slave._get_fmu_state() == good
+    assert "invalid" in PoppetValve._fmu_state_from_bytes(json.dumps(bad).encode())
+    assert PoppetValve._fmu_state_from_bytes(json.dumps(good).encode()) == good
+
+
 @pytest.mark.parametrize("how, expected", [
     ("other GUID", "belongs to the FMU with GUID \"not-this-one\""),
     ("not a state", "are not a serialized state of this FMU"),
-    ("unreadable", "the serialized FMU state is not readable"),
+    ("not JSON", "the serialized FMU state is not readable"),
+    ("a JSON list", "the serialized FMU state cannot be restored: not an FMU state (list)"),
+    ("cut short", "the serialized FMU state is not readable"),
+    ("trailing bytes", "the serialized FMU state is not readable"),
+    ("damaged header", "the header of the state is damaged"),
 ])
-def test_a_serialized_state_of_another_fmu_is_refused(valve_fmu, how, expected):
+def test_a_serialized_state_that_is_not_one_of_this_fmu_is_refused(valve_fmu, how, expected):
     from fmpy.fmi1 import FMICallException
     with FmuInstance(valve_fmu) as fmu:
         assert fmu.initialize() == "OK"
         good = serialized(fmu)
         header = len(bundle.STATE_HEADER_TEXT) + 4
-        if how == "other GUID":
-            data = good[:header] + b"not-this-one".ljust(64, b"\0") + good[header + 64:]
-        elif how == "not a state":
-            data = b"{}" * 100
-        else:
-            data = good[:bundle.STATE_HEADER_SIZE] + b"{not json"
-        if how == "unreadable":  # the header is fine: the slave finds out at fmi2SetFMUstate
-            assert fmu.set_state(fmu.deserialize(data)) == "ERROR"
-        else:
-            with pytest.raises(FMICallException):
-                fmu.deserialize(data)
+        payload = good[bundle.STATE_HEADER_SIZE:]
+        data = {"other GUID": good[:header] + b"not-this-one".ljust(64, b"\0") +
+                              good[header + 64:],
+                "not a state": b"{}" * 100,
+                "not JSON": good[:bundle.STATE_HEADER_SIZE] + b"{not json",
+                "a JSON list": good[:bundle.STATE_HEADER_SIZE] + b"[1, 2, 3]",
+                "cut short": good[:-20],
+                "trailing bytes": good + b"{}",
+                "damaged header": good[:bundle.STATE_HEADER_SIZE - 8] + b"\xff" * 8 + payload,
+                }[how]
+        with pytest.raises(FMICallException):
+            fmu.deserialize(data)
         assert expected in errors(fmu)[-1]
         assert in_error_state(fmu)
 
