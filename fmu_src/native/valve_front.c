@@ -25,8 +25,8 @@
  *    an instance name of the front's own (ASCII), and a resource path it can take (the
  *    folder itself, or /proc/self/fd/N of it when the path is not UTF-8 or holds '%' or
  *    "file:"); a string value that is not UTF-8 is refused here with fmi2Error. Messages
- *    reach the host as UTF-8 (other bytes as \xNN), escaped for printf ('%' -> "%%"), cut
- *    at PV_MESSAGE_MAX bytes.
+ *    reach the host as one line of UTF-8 (other bytes and control characters as \xNN),
+ *    escaped for printf ('%' -> "%%"), cut at PV_MESSAGE_MAX bytes.
  *  - Resources: the folder must hold this build's bundle. The build writes a digest of
  *    every file in resources/ (and of the GUID) into the folder (PV_DIGEST_FILE) and into
  *    this library (PV_BUNDLE_DIGEST); fmi2Instantiate compares the two and recomputes the
@@ -96,10 +96,12 @@
 #ifndef PV_BUILD_LIBPYTHON
 #define PV_BUILD_LIBPYTHON ""
 #endif
-/* How calls into Python are serialized (benchmarks/threads.py measures the three):
- * 0: only by the interpreter's lock, taken per call (as pythonfmu's binary does alone);
+/* How calls into Python are serialized (benchmarks/threads.py measures the four):
+ * 0: only by the interpreter's lock, taken per call (as pythonfmu's binary does alone: a
+ *    host thread Python does not know gets a new Python thread state at every call);
  * 1: by a lock of the front's own, then the interpreter's, taken per call;
- * 2: as 1, and a host thread Python does not know keeps its Python thread state. */
+ * 2: as 1, and a host thread Python does not know keeps its Python thread state;
+ * 3: as 2 without the front's lock. */
 #ifndef PV_PYTHON_LOCK
 #define PV_PYTHON_LOCK 2
 #endif
@@ -179,7 +181,8 @@ static long utf8_error(const char *text) {
 }
 
 /* Call the host's logger with `text` as a format string that prints `text` itself, in
- * UTF-8 (other bytes as \xNN), cut after PV_MESSAGE_MAX bytes. */
+ * UTF-8 (other bytes, and control characters but tab, as \xNN: a message is one line that
+ * cannot move a terminal's cursor), cut after PV_MESSAGE_MAX bytes. */
 static void host_log(const fmi2CallbackFunctions *host, const char *instance, fmi2Status status,
                      unsigned category, const char *text) {
     if (!host || !host->logger) return;
@@ -192,10 +195,10 @@ static void host_log(const fmi2CallbackFunctions *host, const char *instance, fm
         if (n == 1 && *p == '%') {
             *q++ = '%';
             *q++ = '%';
-        } else if (n && p + n <= end) {
+        } else if (n && p + n <= end && (n > 1 || *p >= 0x20 || *p == '\t') && *p != 0x7f) {
             memcpy(q, p, n);
             q += n;
-        } else { /* not UTF-8, or a sequence the cut divides */
+        } else { /* not UTF-8, a sequence the cut divides, or a control character */
             q += sprintf(q, "\\x%02X", *p);
             n = 1;
         }
@@ -518,6 +521,8 @@ static struct {
     void *(*this_thread_state)(void);
     void *(*save_thread)(void);
     void (*restore_thread)(void *);
+    void (*clear_thread_state)(void *);
+    void (*delete_current_thread_state)(void);
     PyObj *(*import_module)(const char *);
     PyObj *(*get_attr)(PyObj *, const char *);
     PyObj *(*dict_get_item)(PyObj *, const char *); /* borrowed */
@@ -548,6 +553,8 @@ static int resolve_python_api(char *report, size_t size) {
     API(gil_release, "PyGILState_Release"); API(gil_check, "PyGILState_Check");
     API(this_thread_state, "PyGILState_GetThisThreadState");
     API(save_thread, "PyEval_SaveThread"); API(restore_thread, "PyEval_RestoreThread");
+    API(clear_thread_state, "PyThreadState_Clear");
+    API(delete_current_thread_state, "PyThreadState_DeleteCurrent");
     API(import_module, "PyImport_ImportModule"); API(get_attr, "PyObject_GetAttrString");
     API(dict_get_item, "PyDict_GetItemString"); API(dict_del_item, "PyDict_DelItemString");
     API(dict_size, "PyDict_Size"); API(list_size, "PyList_Size");
@@ -579,11 +586,14 @@ typedef struct {
     int gil;    /* PyGILState_Ensure's result */
 } PythonEntry;
 
-/* At the exit of a host thread that called in: its Python thread state goes too. */
+/* At the exit of a host thread that called in: its Python thread state goes too. Not with
+ * PyGILState_Release: by now the C library may have cleared Python's own thread-specific
+ * value (it clears every key's value before it calls the destructors). */
 static void drop_kept_state(void *state) {
     if (!state || !py.is_initialized || !py.is_initialized()) return;
     py.restore_thread(state);
-    py.gil_release(1 /* PyGILState_UNLOCKED; its count drops to 0: the state is deleted */);
+    py.clear_thread_state(state);
+    py.delete_current_thread_state(); /* and releases the interpreter's lock */
 }
 
 static void make_kept_state_key(void) { pthread_key_create(&kept_state_key, drop_kept_state); }
@@ -594,7 +604,7 @@ static PythonEntry enter_python(void) {
         entry.nested = 1;
         return entry;
     }
-#if PV_PYTHON_LOCK >= 1
+#if PV_PYTHON_LOCK == 1 || PV_PYTHON_LOCK == 2
     pthread_mutex_lock(&python_lock);
     entry.locked = 1;
 #endif
