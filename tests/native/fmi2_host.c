@@ -11,7 +11,12 @@
  *   get_state  set_state  free_state  serialize FILE  deserialize FILE
  *   status_terminated  status_last_time  python_info  rss  null_calls  echo TEXT...
  *   step_time    (the time spent in fmi2DoStep so far, s, measured around each call)
+ *   repeat N COMMAND...   run COMMAND N times; prints only "repeat <command> OK=n ..."
+ *   print_log ON          0: the logger formats messages but prints none (it counts them)
+ *   log_count             "log_count N": the messages the logger received so far
  *
+ * String arguments (NAME, GUID, URI, TEXT, CATEGORY) may hold any bytes but NUL: \xHH is a
+ * byte, \s a space, \\ a backslash, and \*N; repeats the byte before it N more times.
  * Every FMI call prints "<command> <status>" (OK, WARNING, DISCARD, ERROR, FATAL) and the
  * values it got. The logger formats the message with vprintf, as FMI 2.0 loggers do (the
  * message is a format string), and prints "LOG <status> <category> <text>".
@@ -29,18 +34,71 @@
 #include "fmi2Functions.h"
 
 static const char *STATUS[] = {"OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"};
+static int print_log = 1, quiet;
+static long log_count, counts[7]; /* statuses of the commands run by "repeat" (6: other) */
 
 static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
                    fmi2String category, fmi2String message, ...) {
     (void)env;
     (void)instance;
+    static char text[1 << 17];
     va_list args;
     va_start(args, message);
-    printf("LOG %s %s ", status <= fmi2Pending ? STATUS[status] : "?", category ? category : "-");
-    vprintf(message, args); /* a '%' the FMU did not escape would read garbage here */
-    printf("\n");
+    log_count++;
+    if (print_log) {
+        printf("LOG %s %s ", status <= fmi2Pending ? STATUS[status] : "?",
+               category ? category : "-");
+        vprintf(message, args); /* a '%' the FMU did not escape would read garbage here */
+        printf("\n");
+        fflush(stdout);
+    } else {
+        vsnprintf(text, sizeof text, message, args); /* formatted all the same */
+    }
     va_end(args);
-    fflush(stdout);
+}
+
+/* Decode the escapes of a string argument (see the top) into a new string. */
+static char *unescape(const char *text) {
+    size_t size = strlen(text) + 1, n = 0;
+    char *out = malloc(size);
+    for (const char *p = text; out && *p; p++) {
+        char byte = *p;
+        if (*p == '\\' && p[1] == 'x' && p[2] && p[3]) {
+            char hex[3] = {p[2], p[3], 0};
+            byte = (char)strtol(hex, NULL, 16);
+            p += 3;
+        } else if (*p == '\\' && p[1] == 's') {
+            byte = ' ';
+            p++;
+        } else if (*p == '\\' && p[1] == '\\') {
+            p++;
+        } else if (*p == '\\' && p[1] == '*' && n > 0) {
+            char *end;
+            long more = strtol(p + 2, &end, 10);
+            size += (size_t)(more > 0 ? more : 0);
+            out = realloc(out, size);
+            for (long i = 0; out && i < more; i++, n++) out[n] = out[n - 1];
+            p = *end == ';' ? end : end - 1;
+            continue;
+        }
+        if (byte) out[n++] = byte;
+    }
+    if (out) out[n] = '\0';
+    return out;
+}
+
+/* The next space-separated word of *rest, unescaped (NULL at the end). */
+static char *word(char **rest) {
+    char *p = *rest;
+    while (*p == ' ') p++;
+    if (!*p) return NULL;
+    char *end = p + strcspn(p, " ");
+    char saved = *end;
+    *end = '\0';
+    char *decoded = unescape(p);
+    *end = saved;
+    *rest = end;
+    return decoded;
 }
 
 static void *lib;
@@ -55,7 +113,8 @@ static void *symbol(const char *name) {
 }
 
 static void report(const char *command, fmi2Status s) {
-    printf("%s %s\n", command, s <= fmi2Pending ? STATUS[s] : "?");
+    if (quiet) counts[s <= fmi2Pending ? s : 6]++;
+    else printf("%s %s\n", command, s <= fmi2Pending ? STATUS[s] : "?");
 }
 
 static double step_seconds; /* time spent inside fmi2DoStep */
@@ -92,6 +151,32 @@ static void python_info(void) {
     release(gil);
 }
 
+static fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+static fmi2Component c = NULL;
+static fmi2FMUstate state = NULL;
+static double now = 0.0; /* end of the last step that returned OK */
+
+static void run(char *line);
+
+/* repeat N COMMAND...: COMMAND N times, then one line with the statuses it returned. */
+static void repeat(char *rest) {
+    long n = 0;
+    int used = 0;
+    if (sscanf(rest, "%ld %n", &n, &used) < 1) {
+        printf("bad repeat\n");
+        return;
+    }
+    char *command = rest + used, *copy = malloc(strlen(command) + 1);
+    memset(counts, 0, sizeof counts);
+    quiet = 1;
+    for (long i = 0; i < n; i++) run(strcpy(copy, command));
+    quiet = 0;
+    printf("repeat %.*s OK=%ld WARNING=%ld DISCARD=%ld ERROR=%ld FATAL=%ld\n",
+           (int)strcspn(command, " "), command, counts[0], counts[1], counts[2], counts[3],
+           counts[4]);
+    free(copy);
+}
+
 int main(int argc, char **argv) {
     if (argc != 2) {
         fprintf(stderr, "usage: %s FMU_BINARY.so < script\n", argv[0]);
@@ -102,29 +187,41 @@ int main(int argc, char **argv) {
         printf("dlopen failed: %s\n", dlerror());
         return 1;
     }
-    fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
-    fmi2Component c = NULL;
-    fmi2FMUstate state = NULL;
-    double now = 0.0; /* end of the last step that returned OK */
-    char line[1 << 16];
+    static char line[1 << 16];
     setvbuf(stdout, NULL, _IOLBF, 0);
     while (fgets(line, sizeof line, stdin)) {
         line[strcspn(line, "\n")] = '\0';
+        run(line);
+    }
+    return 0;
+}
+
+static void run(char *line) {
+    {
         char command[64] = "";
         int used = 0;
-        if (sscanf(line, "%63s %n", command, &used) < 1) continue;
+        if (sscanf(line, "%63s %n", command, &used) < 1) return;
         char *rest = line + used;
-        if (!strcmp(command, "instantiate")) {
-            char name[256], guid[256], uri[8192];
+        if (!strcmp(command, "repeat")) {
+            repeat(rest);
+        } else if (!strcmp(command, "print_log")) {
+            print_log = atoi(rest);
+        } else if (!strcmp(command, "log_count")) {
+            printf("log_count %ld\n", log_count);
+        } else if (!strcmp(command, "instantiate")) {
+            char *name = word(&rest), *guid = word(&rest), *uri = word(&rest);
             int logging = 0, type = fmi2CoSimulation;
-            if (sscanf(rest, "%255s %255s %8191s %d %d", name, guid, uri, &logging, &type) < 4) {
+            if (!uri || sscanf(rest, "%d %d", &logging, &type) < 1) {
                 printf("bad instantiate\n");
-                continue;
+            } else {
+                c = F(fmi2Instantiate)(name, (fmi2Type)type, strcmp(guid, "NULL") ? guid : NULL,
+                                       strcmp(uri, "NULL") ? uri : NULL, &callbacks, fmi2False,
+                                       logging);
+                printf("instantiate %s\n", c ? "ok" : "NULL");
             }
-            c = F(fmi2Instantiate)(name, (fmi2Type)type, strcmp(guid, "NULL") ? guid : NULL,
-                                   strcmp(uri, "NULL") ? uri : NULL, &callbacks, fmi2False,
-                                   logging);
-            printf("instantiate %s\n", c ? "ok" : "NULL");
+            free(name);
+            free(guid);
+            free(uri);
         } else if (!strcmp(command, "setup")) {
             double start = 0.0, stop = 0.0;
             int n = sscanf(rest, "%lf %lf", &start, &stop);
@@ -152,8 +249,10 @@ int main(int argc, char **argv) {
             unsigned vr;
             int skip = 0;
             sscanf(rest, "%u %n", &vr, &skip);
-            fmi2String value = rest + skip;
+            char *text = unescape(rest + skip);
+            fmi2String value = text;
             report(command, F(fmi2SetString)(c, &vr, 1, &value));
+            free(text);
         } else if (!strcmp(command, "get_real") || !strcmp(command, "get_integer")) {
             fmi2ValueReference vrs[64];
             size_t n = 0;
@@ -162,18 +261,20 @@ int main(int argc, char **argv) {
                 rest += step;
                 n++;
             }
-            if (!strcmp(command, "get_real")) {
-                fmi2Real values[64];
-                fmi2Status s = F(fmi2GetReal)(c, vrs, n, values);
-                printf("get_real %s", STATUS[s]);
-                for (size_t i = 0; i < n; i++) printf(" %.17g", values[i]);
+            fmi2Real reals[64];
+            fmi2Integer integers[64];
+            int real = !strcmp(command, "get_real");
+            fmi2Status s = real ? F(fmi2GetReal)(c, vrs, n, reals)
+                                : F(fmi2GetInteger)(c, vrs, n, integers);
+            if (quiet) {
+                report(command, s);
             } else {
-                fmi2Integer values[64];
-                fmi2Status s = F(fmi2GetInteger)(c, vrs, n, values);
-                printf("get_integer %s", STATUS[s]);
-                for (size_t i = 0; i < n; i++) printf(" %d", values[i]);
+                printf("%s %s", command, STATUS[s]);
+                for (size_t i = 0; i < n; i++)
+                    if (real) printf(" %.17g", reals[i]);
+                    else printf(" %d", integers[i]);
+                printf("\n");
             }
-            printf("\n");
         } else if (!strcmp(command, "step") || !strcmp(command, "advance")) {
             double t = now, h = 0.0;
             if (!strcmp(command, "step")) sscanf(rest, "%lf %lf", &t, &h);
@@ -188,15 +289,11 @@ int main(int argc, char **argv) {
             int on = 0, step = 0;
             sscanf(rest, "%d %n", &on, &step);
             rest += step;
-            char names[8][64];
-            fmi2String categories[8];
+            char *categories[8];
             size_t n = 0;
-            while (n < 8 && sscanf(rest, "%63s %n", names[n], &step) == 1) {
-                categories[n] = names[n];
-                rest += step;
-                n++;
-            }
-            report(command, F(fmi2SetDebugLogging)(c, on, n, categories));
+            while (n < 8 && (categories[n] = word(&rest)) != NULL) n++;
+            report(command, F(fmi2SetDebugLogging)(c, on, n, (fmi2String *)categories));
+            for (size_t i = 0; i < n; i++) free(categories[i]);
         } else if (!strcmp(command, "get_state")) {
             report(command, F(fmi2GetFMUstate)(c, &state));
         } else if (!strcmp(command, "set_state")) {
@@ -250,5 +347,4 @@ int main(int argc, char **argv) {
             printf("unknown command %s\n", command);
         }
     }
-    return 0;
 }
