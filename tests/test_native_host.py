@@ -17,8 +17,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from valve_tools import fmu_run, metrics, native
+from valve_tools import bundle, fmu_run, metrics, native
 from valve_tools.validate import ORIFICES
+
+sys.path.insert(0, str(Path(__file__).parent / "native"))
+import host_fuzz  # noqa: E402
+from host_fuzz import escaped  # noqa: E402
 
 CLEAN_ENV = {"PATH": "/usr/bin:/bin"}
 DISTRIBUTION_LIBPYTHON = Path("/usr/lib/x86_64-linux-gnu/libpython3.11.so.1.0")
@@ -337,83 +341,285 @@ print("VALUES", *observer.last_real_values(index, [{vrs['x']}, {vrs['v']}, {vrs[
     assert values == pytest.approx(_fmpy_held_command(valve_fmu), rel=1e-9)
 
 
-# --- any call sequence ------------------------------------------------------------------------
-def _random_script(rng, fmu_folder, state_file, length=150):
-    """Random FMI calls, weighted so that runs often get far (initialized, stepping, saving
-    and restoring states) before something wrong sends them to the error state."""
-    _, _, _, vrs = fmu_folder
-    values = ["nan", "inf", "-inf", "-1", "0", "1e-3", "0.004", "1e5", "3e6", "1e12"]
-    real_vrs = list(range(0, 26))  # every Real, the Integer phase and two that do not exist
-    script = [instantiate(fmu_folder)]
-    choices = {  # the first ones lead on, the others are mostly refused
-        "advance": 40, "command": 10, "reinit": 8, "get_state": 6, "set_state": 6,
-        "serialize": 3, "deserialize": 3, "free_state": 2, "outputs": 4,
-        "set_real": 3, "get_real": 1, "get_integer": 1, "step": 2, "set_string": 1,
-        "null_calls": 1, "debug_logging": 2, "status_terminated": 1, "status_last_time": 1,
-        "setup": 1, "enter": 1, "exit": 1, "terminate": 1, "reset": 1, "instantiate": 1,
-        "free": 1}
-    kinds, weights = list(choices), np.array(list(choices.values()), dtype=float)
-    for kind in rng.choice(kinds, size=length, p=weights / weights.sum()):
-        if kind == "instantiate":
-            script.append(instantiate(fmu_folder, logging=int(rng.integers(2))))
-        elif kind == "reinit":
-            script += ["reset", "setup 0", "enter", "exit"]
-        elif kind == "outputs":
-            script.append(f"get_real {vrs['x']} {vrs['v']} {vrs['x_max']}")
-        elif kind == "advance":
-            script.append(f"advance {rng.choice(['0.001', '0.005', '0.02'])}")
-        elif kind == "command":
-            script.append(f"set_real {vrs['p_command']} {rng.choice(['1e5', '25e5', '3e6'])}")
-        elif kind == "setup":
-            script.append(f"setup {rng.choice(['0', '1', 'nan'])}")
-        elif kind == "set_real":
-            script.append(f"set_real {rng.choice(real_vrs)} {rng.choice(values)}")
-        elif kind in ("get_real", "get_integer"):
-            script.append(f"{kind} {rng.choice(real_vrs)} {vrs['x']}")
-        elif kind == "step":
-            script.append(f"step {rng.choice(['0', '0.01', '5'])} "
-                          f"{rng.choice(['0.001', '0', '-1', 'nan'])}")
-        elif kind in ("serialize", "deserialize"):
-            script.append(f"{kind} {state_file}")
-        elif kind == "debug_logging":
-            script.append(f"debug_logging {rng.integers(2)} "
-                          f"{rng.choice(['', 'logEvents', 'logStatusError', 'logNothing'])}")
-        elif kind == "set_string":
-            script.append(f"set_string {rng.choice(real_vrs)} 100% {rng.integers(99)}%s")
-        else:
-            script.append(kind)
-    return script
+# --- any bytes in any string argument (the test host's escapes: host_fuzz.escaped) -----------
+NOT_UTF8 = b"caf\xe9 \xff\xfe \xc3\x28"
+LONG = "A\\*100000;"  # 100 kB of "A" (fmi2_host.c: \*N; repeats the byte before it)
 
 
-def _run_random(host, fmu_folder, tmp_path, seed):
-    _, library, _, _ = fmu_folder
-    rng = np.random.default_rng(seed)
-    proc = run_host(host, library, _random_script(rng, fmu_folder, tmp_path / "state.bin"))
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    results = [line.split() for line in proc.stdout.splitlines()
-               if line and not line.startswith(("LOG ", "instantiate ", "free ", "python_info"))]
-    assert all(len(r) >= 2 and r[1] in ("OK", "WARNING", "DISCARD", "ERROR") for r in results), \
-        [r for r in results if len(r) < 2 or r[1] not in ("OK", "WARNING", "DISCARD", "ERROR")]
+def _still_works(vrs):
+    return ["reset", "setup 0", "enter", "exit", f"set_real {vrs['p_command']} 3e6",
+            "advance 0.01", f"get_real {vrs['x']}"]
+
+
+@pytest.mark.parametrize("name", [escaped(NOT_UTF8), LONG, "%s%n%d", "\\x01\\x1b[31m"])
+def test_any_instance_name_works_also_in_the_first_instantiate_of_a_process(host, fmu_folder,
+                                                                             name):
+    """pythonfmu's binary crashed on a name that is not UTF-8 (Py_BuildValue("s") fails):
+    it now gets a name of the front's own; the host's name is only passed back to it."""
+    folder, library, guid, vrs = fmu_folder
+    proc = run_host(host, library, [f"instantiate {name} {guid} "
+                                    f"{(folder / 'resources').as_uri()} 1",
+                                    "setup 0", "enter", "exit"] + _still_works(vrs)[4:])
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "instantiate ok" in proc.stdout and statuses(proc.stdout, "advance") == ["OK"]
+
+
+@pytest.mark.parametrize("guid", [escaped(NOT_UTF8), LONG, "%s%n"])
+def test_a_guid_of_any_bytes_is_refused_with_a_message_in_utf8(host, fmu_folder, guid):
+    folder, library, _, _ = fmu_folder
+    proc = run_host(host, library, [f"instantiate valve {guid} {(folder / 'resources').as_uri()} 1"])
+    assert proc.returncode == 0 and "instantiate NULL" in proc.stdout  # stdout decoded as UTF-8
+    [message] = logs(proc.stdout, "ERROR")
+    assert "does not match this FMU's" in message and len(message) < 20000
+    if guid == escaped(NOT_UTF8):
+        assert "caf\\xE9 \\xFF\\xFE \\xC3(" in message  # the bytes, shown as \xNN
+
+
+@pytest.mark.parametrize("value", [escaped(NOT_UTF8), escaped(b"\xed\xa0\x80"),
+                                   escaped(b"\xf4\x90\x80\x80")])
+def test_a_string_value_that_is_not_utf8_is_an_error_and_reset_leads_on(host, fmu_folder,
+                                                                        value):
+    """It was fmi2Fatal, and every later call on the instance Fatal, fmi2Reset included."""
+    _, library, _, vrs = fmu_folder
+    proc = run_host(host, library, [instantiate(fmu_folder), "setup 0", "enter", "exit",
+                                    f"set_string {vrs['m']} {value}"] + _still_works(vrs))
+    assert proc.returncode == 0, proc.stderr[-2000:]
     assert "FATAL" not in proc.stdout
-    return proc.stdout
+    assert statuses(proc.stdout, "set_string") == ["ERROR"]
+    assert "is not UTF-8" in logs(proc.stdout, "ERROR")[0]
+    assert statuses(proc.stdout, "reset") == ["OK"] and statuses(proc.stdout, "advance") == ["OK"]
 
 
-@pytest.mark.parametrize("seed", range(8))
-def test_no_call_sequence_crashes_the_host(host, fmu_folder, tmp_path, seed):
-    """Random sequences of FMI calls with random arguments (NaN, out of range, wrong value
-    references, in any order, after free): the host never crashes and every call returns
-    a status; none is fmi2Fatal."""
-    _run_random(host, fmu_folder, tmp_path, seed)
+def test_a_long_string_value_is_refused_with_a_message_cut_short(host, fmu_folder):
+    _, library, _, vrs = fmu_folder
+    proc = run_host(host, library, [instantiate(fmu_folder), "setup 0",
+                                    f"set_string {vrs['m']} {LONG}"] + _still_works(vrs))
+    assert statuses(proc.stdout, "set_string") == ["ERROR"]  # the FMU has no String
+    [message] = logs(proc.stdout, "ERROR")
+    assert "there is no String variable" in message and "more bytes]" in message
+    assert len(message) < 20000 and statuses(proc.stdout, "advance") == ["OK"]
 
 
-def test_random_call_sequences_get_far(host, fmu_folder, tmp_path):
-    """The sequences above are not all refused at once: over the seeds, many steps succeed,
-    states are restored, and the valve leaves the seat."""
-    outputs = "".join(_run_random(host, fmu_folder, tmp_path, seed) for seed in range(8))
-    counts = {word: outputs.count(word) for word in ("advance OK", "set_state OK",
-                                                     "left the seat")}
-    assert counts["advance OK"] > 100 and counts["set_state OK"] > 5, counts
-    assert counts["left the seat"] > 0, counts
+@pytest.mark.parametrize("category", [escaped(NOT_UTF8), LONG, "logEvents%s"])
+def test_a_log_category_of_any_bytes_is_an_error_with_a_message(host, fmu_folder, category):
+    _, library, _, vrs = fmu_folder
+    proc = run_host(host, library, [instantiate(fmu_folder), f"debug_logging 1 {category}"]
+                    + _still_works(vrs))
+    assert proc.returncode == 0 and statuses(proc.stdout, "debug_logging") == ["ERROR"]
+    assert "unknown log category" in logs(proc.stdout, "ERROR")[0]
+    assert statuses(proc.stdout, "advance") == ["OK"]
+
+
+# --- resource folders: any name, and only this build's ----------------------------------------
+def _copy(fmu_folder, parent, name):
+    """The extracted FMU copied into ``parent/name`` (bytes: any file name): its library,
+    and the resources' URI as RFC 3986 percent-encodes the name."""
+    import urllib.parse
+    folder = os.path.join(os.fsencode(parent), name)
+    shutil.copytree(os.fsencode(fmu_folder[0]), folder)
+    uri = "file://" + urllib.parse.quote(os.path.join(folder, b"resources"))
+    return Path(os.fsdecode(folder)), uri
+
+
+@pytest.mark.parametrize("name", [b"caf\xe9", b"x%20y", b"100%", b"file:x", b"a b%2Fc"])
+def test_a_resource_folder_of_any_name_loads(host, fmu_folder, tmp_path, name):
+    """Not UTF-8 (it crashed pythonfmu's binary), or with '%' (pythonfmu replaced "%20" by a
+    space: "x%20y", encoded x%2520y, could not be loaded), or with "file:"."""
+    _, _, _, vrs = fmu_folder
+    folder, uri = _copy(fmu_folder, tmp_path, name)
+    if name == b"x%20y":
+        assert "x%2520y" in uri
+    library = folder / "binaries" / "linux64" / "PoppetValve.so"
+    proc = run_host(host, library, [instantiate(fmu_folder, uri=uri), "setup 0", "enter",
+                                    "exit", f"set_real {vrs['p_command']} 3e6", "advance 0.01",
+                                    "free"])
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-2000:]
+    assert "instantiate ok" in proc.stdout and statuses(proc.stdout, "advance") == ["OK"]
+
+
+@pytest.fixture(scope="module")
+def another_build(tmp_path_factory):
+    """The resources of a valve FMU built again from the same sources (another GUID)."""
+    from valve_tools.build import build_fmu
+    folder = tmp_path_factory.mktemp("another")
+    fmu = build_fmu(folder / "valve.fmu", validate=False)
+    zipfile.ZipFile(fmu).extractall(folder / "extracted")
+    return folder / "extracted"
+
+
+@pytest.mark.parametrize("how, expected", [
+    ("another build", "they are the resources of another build"),
+    ("a file changed", "its files are not the ones this build wrote"),
+    ("a file added", "its files are not the ones this build wrote"),
+    ("no digest", "it has no poppet-valve-bundle.sha256"),
+])
+def test_the_binary_accepts_only_its_own_resources(host, fmu_folder, another_build, tmp_path,
+                                                   how, expected):
+    folder, library, guid, _ = fmu_folder
+    resources = tmp_path / "resources"
+    shutil.copytree(another_build / "resources" if how == "another build"
+                    else folder / "resources", resources)
+    package = bundle.package_of(folder)
+    if how == "a file changed":
+        calibration = resources / package / "valve_model" / "reference_calibration.json"
+        calibration.write_text(calibration.read_text().replace('"m"', '"m" ', 1))
+    elif how == "a file added":
+        (resources / package / "valve_model" / "extra.py").write_text("")
+    elif how == "no digest":
+        (resources / bundle.DIGEST_FILE).unlink()
+    proc = run_host(host, library, [f"instantiate valve {guid} {resources.as_uri()} 1"])
+    assert proc.returncode == 0 and "instantiate NULL" in proc.stdout
+    [message] = logs(proc.stdout, "ERROR")
+    assert "is not this FMU's resources folder" in message and expected in message
+
+
+def test_python_s_caches_in_the_resources_do_not_count(host, fmu_folder, tmp_path):
+    folder, library, guid, vrs = fmu_folder
+    resources = tmp_path / "resources"
+    shutil.copytree(folder / "resources", resources)
+    cache = resources / bundle.package_of(folder) / "__pycache__"
+    cache.mkdir(exist_ok=True)
+    (cache / "poppet_valve.cpython-311.pyc").write_bytes(b"stale")
+    proc = run_host(host, library, [f"instantiate valve {guid} {resources.as_uri()} 1"])
+    assert "instantiate ok" in proc.stdout, proc.stdout
+
+
+# --- serialized states: checked whole at fmi2DeSerializeFMUstate -------------------------------
+def _serialized_state(host, fmu_folder, tmp_path):
+    _, library, _, vrs = fmu_folder
+    good = tmp_path / "good.bin"
+    proc = run_host(host, library, [instantiate(fmu_folder), "setup 0", "enter", "exit",
+                                    f"set_real {vrs['p_command']} 3e6", "advance 0.01",
+                                    "get_state", f"serialize {good}"])
+    assert statuses(proc.stdout, "serialize") == ["OK"]
+    return good.read_bytes()
+
+
+def test_a_broken_serialized_state_is_refused_at_deserialize(host, fmu_folder, tmp_path):
+    """A valid header followed by a payload that is not JSON, a JSON list, a state cut 20
+    bytes short, values out of range, random bytes: each was accepted (OK) before, and the
+    error came only at fmi2SetFMUstate."""
+    _, library, _, vrs = fmu_folder
+    good = _serialized_state(host, fmu_folder, tmp_path)
+    head, payload = good[:bundle.STATE_HEADER_SIZE], good[bundle.STATE_HEADER_SIZE:]
+    broken = {"not JSON": head + b"{not json", "a JSON list": head + b"[1, 2]",
+              "cut short": good[:-20],
+              "x out of range": head + payload.replace(b'"x": ', b'"x": 7', 1),
+              "random bytes": bytes(np.random.default_rng(1).integers(0, 256, 500).tolist())}
+    script = [instantiate(fmu_folder), "setup 0", "enter", "exit"]
+    for name, data in broken.items():
+        (tmp_path / f"{len(script)}.bin").write_bytes(data)
+        script += [f"deserialize {tmp_path / f'{len(script)}.bin'}", "reset", "setup 0",
+                   "enter", "exit"]
+    (tmp_path / "good.bin").write_bytes(good)
+    script += [f"deserialize {tmp_path / 'good.bin'}", "set_state", "status_last_time",
+               "advance 0.01"]
+    proc = run_host(host, library, script)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert statuses(proc.stdout, "deserialize") == ["ERROR"] * len(broken) + ["OK"]
+    assert statuses(proc.stdout, "set_state") == ["OK"] and "FATAL" not in proc.stdout
+    messages = [m for m in logs(proc.stdout, "ERROR") if "fmi2DeSerializeFMUstate" in m]
+    assert len(messages) == len(broken)
+    assert all("no state is made" in m or "not a serialized state" in m for m in messages)
+    assert any("state x = 7" in m for m in messages)
+
+
+# --- the status getters follow fmi2SetFMUstate and fmi2Reset ------------------------------------
+def test_the_status_getters_follow_set_fmu_state_and_reset(host, fmu_folder, tmp_path):
+    _, library, _, vrs = fmu_folder
+    state = tmp_path / "state.bin"
+    proc = run_host(host, library, [
+        instantiate(fmu_folder), "setup 0", "enter", "exit",
+        f"set_real {vrs['p_command']} 3e6", "advance 0.01", "get_state", f"serialize {state}",
+        "advance 0.01", "status_last_time",       # 0.02
+        "set_state", "status_last_time",          # 0.01: the state's
+        "step 0.01 0.01", "status_last_time",     # 0.02 again
+        "reset", "setup 0.5", "enter", "exit", "status_last_time",  # 0.5
+        f"deserialize {state}", "set_state", "status_last_time",    # 0.01
+        "status_terminated", "free",
+        instantiate(fmu_folder), f"deserialize {state}", "set_state", "status_last_time",
+        "step 0.01 0.01", "status_last_time"])    # another instance: 0.01, then 0.02
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    times = [float(line.split()[2]) for line in proc.stdout.splitlines()
+             if line.startswith("status_last_time OK")]
+    assert times == [0.02, 0.01, 0.02, 0.5, 0.01, 0.01, 0.02]
+    assert "status_terminated OK 0" in proc.stdout
+
+
+# --- messages that do not pile up ---------------------------------------------------------------
+def _rss_steps(host, fmu_folder, blocks):
+    """Resident memory (kB) after each block of commands, in one host process."""
+    _, library, _, _ = fmu_folder
+    script = [instantiate(fmu_folder), "print_log 0"]
+    for block in blocks:
+        script += block + ["rss"]
+    proc = run_host(host, library, script, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "FATAL=" not in proc.stdout or "FATAL=0" in proc.stdout
+    return [int(line.split()[1]) for line in proc.stdout.splitlines() if line.startswith("rss ")]
+
+
+def test_refused_inputs_and_logged_messages_do_not_accumulate(host, fmu_folder):
+    """pythonfmu's binary kept every message (about 273 B each), logged or not: 1e5 refused
+    inputs grew the host by 27 MB. The issue's figures (1e6 refused inputs, 1e5 logged
+    events, < 1 MB) are printed by benchmarks/fmu_memory.py; here a tenth of them."""
+    _, _, _, vrs = fmu_folder
+    setup = ["setup 0", "enter", "exit", f"set_real {vrs['p_command']} 3e6", "advance 0.01",
+             "debug_logging 0 logStatusDiscard"]  # refused inputs: logged with logging off
+    refused = [f"repeat 50000 set_real {vrs['p_command']} nan"]
+    logged = ["debug_logging 1", f"repeat 10000 set_real {vrs['x_air']} 0.01"]  # a warning each
+    kb = _rss_steps(host, fmu_folder, [setup + refused, refused, refused, logged, logged])
+    grown_off, grown_on = kb[2] - kb[1], kb[4] - kb[3]
+    assert grown_off < 100 and grown_on < 100, kb  # kB per 50,000 refused, per 10,000 logged
+
+
+def test_a_switched_off_category_reaches_no_logger_and_an_error_still_counts(host, fmu_folder):
+    _, library, _, vrs = fmu_folder
+    proc = run_host(host, library, [
+        instantiate(fmu_folder), "setup 0", "enter", "exit",
+        "debug_logging 0 logStatusDiscard", f"set_real {vrs['p_command']} nan", "log_count",
+        "debug_logging 1 logStatusDiscard", f"set_real {vrs['p_command']} nan", "log_count"])
+    assert statuses(proc.stdout, "set_real") == ["DISCARD", "DISCARD"]
+    assert re.findall(r"log_count (\d+)", proc.stdout) == ["0", "1"]
+
+
+# --- threads ------------------------------------------------------------------------------------
+@pytest.fixture(scope="session")
+def thread_host(tmp_path_factory):
+    source = Path(__file__).parent / "native" / "thread_host.c"
+    return native.compile_program(source, tmp_path_factory.mktemp("threads") / "thread_host",
+                                  libraries=("-ldl", "-lpthread", "-lm"))
+
+
+def run_threads(thread_host, fmu_folder, library, orifices, steps=1500, rounds=3):
+    """thread_host's figures: (ratio threads / sequential, {orifice: (sequential hash,
+    threaded hash)}, errors)."""
+    folder, _, guid, vrs = fmu_folder
+    proc = subprocess.run([str(thread_host), str(library), guid,
+                           (folder / "resources").as_uri(), str(steps), "1e-4", str(rounds),
+                           *(str(vrs[n]) for n in ("p_command", "d_orifice", "x", "v")),
+                           *(repr(d) for d in orifices)],
+                          capture_output=True, text=True, env=CLEAN_ENV, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-2000:]
+    ratio = float(re.search(r"^best .* ratio (\S+)$", proc.stdout, re.M).group(1))
+    hashes = {float(m[0]): (m[1], m[2]) for m in
+              re.findall(r"^instance \d+ d (\S+) sequential (\S+) threads (\S+)$", proc.stdout,
+                         re.M)}
+    errors = int(re.search(r"^errors (\d+)$", proc.stdout, re.M).group(1))
+    return ratio, hashes, errors
+
+
+def test_instances_in_two_threads_give_the_same_bits_and_do_not_convoy(thread_host, fmu_folder):
+    """Two instances stepped from two host threads at once, against the same two one after
+    the other. The interpreter's lock changing hands at every call made the threads 3-6x
+    slower; the issue's target (<= 1.1x, also with 4 threads and in libcosim) is printed by
+    benchmarks/threads.py. Here only the convoy is checked, with room for a busy machine."""
+    _, library, _, _ = fmu_folder
+    ratio, hashes, errors = run_threads(thread_host, fmu_folder, library, [2e-3, 4e-3])
+    assert errors == 0 and len(hashes) == 2
+    assert all(sequential == threaded for sequential, threaded in hashes.values()), hashes
+    assert hashes[2e-3][0] != hashes[4e-3][0]  # two different runs
+    assert ratio < 1.8, f"two threads took {ratio:.2f}x the sequential time"
 
 
 # --- resting steps completed by the front ----------------------------------------------------
@@ -439,3 +645,55 @@ def test_long_rests_between_cycles_give_the_plain_models_trajectory(host, fmu_fo
     np.testing.assert_allclose(got[:, 0], reference.x[1:], rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(got[:, 1], reference.v[1:], rtol=1e-12, atol=1e-12)
     assert got[:, 0].max() == 0.03 and got[-1, 0] == 0.0  # opened fully, closed again
+
+
+# --- any call sequence --------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def fuzz_target(host, fmu_folder, tmp_path_factory):
+    """host_fuzz.Target: the plain extraction and one whose folder name is not UTF-8 and holds
+    "%20", damaged states made from a real one."""
+    _, _, guid, vrs = fmu_folder
+    folder = tmp_path_factory.mktemp("fuzz")
+    _, odd_uri = _copy(fmu_folder, folder, b"caf\xe9 x%20y")
+    good = _serialized_state(host, fmu_folder, folder)
+    files = []
+    for k, data in enumerate(host_fuzz.damaged_states(np.random.default_rng(0), good, 12)):
+        files.append(folder / f"damaged{k}.bin")
+        files[-1].write_bytes(data)
+    (folder / "good.bin").write_bytes(good)
+    return host_fuzz.Target(guid=guid, vrs=vrs,
+                            uris=[(fmu_folder[0] / "resources").as_uri(), odd_uri],
+                            state_files=[str(f) for f in files + [folder / "good.bin"]],
+                            state_file=str(folder / "state.bin"))
+
+
+def _fuzz(host, fmu_folder, fuzz_target, seed):
+    _, library, _, _ = fmu_folder
+    script = host_fuzz.random_script(np.random.default_rng(seed), fuzz_target)
+    outcome = host_fuzz.run(host, library, script, CLEAN_ENV)
+    print(f"seed {seed}: crashed {outcome.crashed}, fmi2Fatal {outcome.fatal}, "
+          f"statuses {dict(outcome.statuses)}")
+    assert not outcome.crashed, outcome.stdout[-3000:] + outcome.stderr[-3000:]
+    assert outcome.fatal == 0 and outcome.odd_statuses == [], outcome.odd_statuses
+    assert outcome.unusable_states == 0 and not outcome.not_utf8
+    return outcome
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_no_call_sequence_crashes_the_host(host, fmu_folder, fuzz_target, seed):
+    """Random sequences of FMI calls with random arguments (NaN, extremes, wrong value
+    references, strings of any bytes, damaged states, in any order, after free): the host
+    never crashes, no call returns fmi2Fatal, a state that is made can be restored, every
+    message is UTF-8. benchmarks/host_fuzz.py runs many more and prints the counts."""
+    _fuzz(host, fmu_folder, fuzz_target, seed)
+
+
+def test_random_call_sequences_get_far(host, fmu_folder, fuzz_target):
+    """The sequences above are not all refused at once: over the seeds, many steps succeed,
+    states are restored, and the valve leaves the seat."""
+    outputs = "".join(_fuzz(host, fmu_folder, fuzz_target, seed).stdout for seed in range(8))
+    counts = {word: outputs.count(word) for word in ("advance OK", "set_state OK",
+                                                     "deserialize OK", "deserialize ERROR",
+                                                     "left the seat")}
+    assert counts["advance OK"] > 100 and counts["set_state OK"] > 5, counts
+    assert counts["deserialize ERROR"] > 5 and counts["left the seat"] > 0, counts
