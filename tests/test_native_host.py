@@ -17,8 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from valve_tools import bundle, fmu_run, metrics, native
-from valve_tools.validate import ORIFICES
+from valve_tools.running import bundle, fmu_run
+from valve_tools.figures import metrics
+from valve_tools.packaging import native
+from valve_tools.studies.validate import ORIFICES
 
 sys.path.insert(0, str(Path(__file__).parent / "native"))
 import host_fuzz  # noqa: E402
@@ -367,7 +369,8 @@ def test_any_instance_name_works_also_in_the_first_instantiate_of_a_process(host
 @pytest.mark.parametrize("guid", [escaped(NOT_UTF8), LONG, "%s%n"])
 def test_a_guid_of_any_bytes_is_refused_with_a_message_in_utf8(host, fmu_folder, guid):
     folder, library, _, _ = fmu_folder
-    proc = run_host(host, library, [f"instantiate valve {guid} {(folder / 'resources').as_uri()} 1"])
+    uri = (folder / "resources").as_uri()
+    proc = run_host(host, library, [f"instantiate valve {guid} {uri} 1"])
     assert proc.returncode == 0 and "instantiate NULL" in proc.stdout  # stdout decoded as UTF-8
     [message] = logs(proc.stdout, "ERROR")
     assert "does not match this FMU's" in message and len(message) < 20000
@@ -440,7 +443,7 @@ def test_a_resource_folder_of_any_name_loads(host, fmu_folder, tmp_path, name):
 @pytest.fixture(scope="module")
 def another_build(tmp_path_factory):
     """The resources of a valve FMU built again from the same sources (another GUID)."""
-    from valve_tools.build import build_fmu
+    from valve_tools.packaging.build import build_fmu
     folder = tmp_path_factory.mktemp("another")
     fmu = build_fmu(folder / "valve.fmu", validate=False)
     zipfile.ZipFile(fmu).extractall(folder / "extracted")
@@ -627,7 +630,7 @@ def test_long_rests_between_cycles_give_the_plain_models_trajectory(host, fmu_fo
     """Ten seconds at rest between two open-and-close cycles, at 10 ms: the front completes
     the resting steps without the slave, and the trajectory is the plain model's."""
     from valve_model import ValveParameters
-    from valve_tools import plain
+    from valve_tools.running import plain
     _, library, _, vrs = fmu_folder
     dt, stop = 0.01, 12.0
     def command(t):

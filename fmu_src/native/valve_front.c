@@ -58,9 +58,9 @@
  *    in one step. Setting a Real to the value it already has changes nothing and is not
  *    forwarded. (The contract is documented in the slave, fmu_src/poppet_valve.py.)
  *
- * Build (valve_tools.build): cc -shared -fPIC -fvisibility=hidden -I<FMI 2.0 headers>
- *   -DPV_GUID=... -DPV_BUNDLE_DIGEST=... -DPV_BUILD_LIBPYTHON=... -DPV_INNER_LIBRARY=...
- *   valve_front.c -ldl -lpthread
+ * Build (valve_tools.packaging.build): cc -shared -fPIC -fvisibility=hidden
+ *   -I<FMI 2.0 headers> -DPV_GUID=... -DPV_BUNDLE_DIGEST=... -DPV_BUILD_LIBPYTHON=...
+ *   -DPV_INNER_LIBRARY=... valve_front.c -ldl -lpthread
  */
 
 #define _GNU_SOURCE
@@ -88,7 +88,7 @@
 #error "PV_GUID (the modelDescription's guid) must be defined"
 #endif
 #ifndef PV_BUNDLE_DIGEST
-#error "PV_BUNDLE_DIGEST (the SHA-256 of the resources, valve_tools.bundle) must be defined"
+#error "PV_BUNDLE_DIGEST (the resources' SHA-256, valve_tools.running.bundle) must be defined"
 #endif
 #ifndef PV_INNER_LIBRARY
 #define PV_INNER_LIBRARY "pythonfmu-export.so"
@@ -106,7 +106,7 @@
 #define PV_PYTHON_LOCK 2
 #endif
 #define PV_LIBPYTHON_ENV "POPPET_VALVE_LIBPYTHON"
-#define PV_DIGEST_FILE "poppet-valve-bundle.sha256" /* in resources/, valve_tools.bundle */
+#define PV_DIGEST_FILE "poppet-valve-bundle.sha256" /* resources/; valve_tools.running.bundle */
 #define PV_FRONT_PREFIX "poppet-valve-front/" /* instance names the slave reports to us */
 #define PV_REST_CATEGORY "valveFrontRest" /* private: the slave's "I rest" (never shown) */
 #define PV_KNOWN_MAX 4096                 /* value references whose last value is kept */
@@ -1071,8 +1071,9 @@ static int by_name(const void *a, const void *b) {
     return strcmp(*(char *const *)a, *(char *const *)b);
 }
 
-/* Collect the files under root/relative (relative "" at the top), as valve_tools.bundle
- * counts them: every regular file but PV_DIGEST_FILE, no __pycache__ folder. */
+/* Collect the files under root/relative (relative "" at the top), as
+ * valve_tools.running.bundle counts them: every regular file but PV_DIGEST_FILE, no
+ * __pycache__ folder. */
 static int collect_files(const char *root, const char *relative, Names *names, int depth) {
     char folder[PATH_MAX];
     if (snprintf(folder, sizeof folder, "%s%s%s", root, *relative ? "/" : "", relative) >=
@@ -1110,8 +1111,9 @@ static int collect_files(const char *root, const char *relative, Names *names, i
     return ok;
 }
 
-/* SHA-256 of the GUID and the files of `resources` (valve_tools.bundle.bundle_digest):
- * guid NUL, then per file in byte order of its relative path: path NUL size NUL content. */
+/* SHA-256 of the GUID and the files of `resources` (valve_tools.running.bundle's
+ * bundle_digest): guid NUL, then per file in byte order of its relative path: path NUL size
+ * NUL content. */
 static int resources_digest(const char *resources, char hex[65]) {
     Names names = {NULL, 0, 0};
     int ok = collect_files(resources, "", &names, 0);
@@ -1669,9 +1671,9 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     return finish(f, status);
 }
 
-/* Serialized (valve_tools.bundle.STATE_HEADER_*): a header, then pythonfmu's bytes (the
- * slave's state as JSON). The header: HEADER_TEXT; 4 bytes: the FMI state it was taken in,
- * whether the experiment was set up, 0, 0; this FMU's GUID in 64 bytes (NUL-padded); the
+/* Serialized (valve_tools.running.bundle.STATE_HEADER_*): a header, then pythonfmu's bytes
+ * (the slave's state as JSON). The header: HEADER_TEXT; 4 bytes: the FMI state it was taken
+ * in, whether the experiment was set up, 0, 0; this FMU's GUID in 64 bytes (NUL-padded); the
  * start time and the last successful time as IEEE 754 doubles, little-endian. */
 #define HEADER_TEXT "poppet-valve FMU state 2\n"
 #define HEADER_GUID (sizeof HEADER_TEXT - 1 + 4)

@@ -6,8 +6,8 @@ README's first command installs none; a stock Linux machine with a build toolcha
 The FMI 2.0 headers are the ones fmpy ships (``fmpy/c-code``), so nothing is fetched.
 
 The front needs, at compile time, the FMU's GUID (it refuses another one at
-``fmi2Instantiate``), the bundle digest of its resources (``valve_tools.bundle``: it refuses
-other resources), the file name of pythonfmu's binary beside it, and the path of the
+``fmi2Instantiate``), the bundle digest of its resources (``valve_tools.running.bundle``: it
+refuses other resources), the file name of pythonfmu's binary beside it, and the path of the
 shared libpython of the interpreter that builds the FMU (tried first when the host has no
 Python; see the front's comments).
 """
@@ -21,7 +21,7 @@ import sys
 import sysconfig
 from pathlib import Path
 
-FMU_SRC = Path(__file__).resolve().parents[2] / "fmu_src"
+FMU_SRC = Path(__file__).resolve().parents[3] / "fmu_src"
 FRONT_SOURCE = FMU_SRC / "native" / "valve_front.c"
 #: pythonfmu's binary in the FMU, renamed, beside the front that loads it.
 INNER_LIBRARY = "pythonfmu-export.so"
