@@ -80,7 +80,8 @@ static double run(const double *d, int n, double *out) {
         char name[32];
         snprintf(name, sizeof name, "valve%d", i);
         void *slave = ((slave_t)sym("cosim_local_slave_create"))(fmu, name);
-        if (!slave || (index[i] = ((add_t)sym("cosim_execution_add_slave"))(execution, slave)) < 0 ||
+        add_t add = (add_t)sym("cosim_execution_add_slave");
+        if (!slave || (index[i] = add(execution, slave)) < 0 ||
             ((initial_t)sym("cosim_execution_set_real_initial_value"))(execution, index[i],
                                                                        vr_orifice, d[i]))
             fail();

@@ -102,7 +102,8 @@ static void *drive(void *arg) {
         check(do_step(run->c, t, h, fmi2True));
         check(get_real(run->c, vr_out, 2, out));
         const unsigned char *bytes = (const unsigned char *)out;
-        for (size_t i = 0; i < sizeof out; i++) run->hash = (run->hash ^ bytes[i]) * 1099511628211ull;
+        for (size_t i = 0; i < sizeof out; i++)
+            run->hash = (run->hash ^ bytes[i]) * 1099511628211ull;
     }
     return NULL;
 }
