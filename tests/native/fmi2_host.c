@@ -11,7 +11,8 @@
  *   get_state  set_state  free_state  serialize FILE  deserialize FILE
  *   status_terminated  status_last_time  python_info  rss  null_calls  echo TEXT...
  *   step_time    (the time spent in fmi2DoStep so far, s, measured around each call)
- *   repeat N COMMAND...   run COMMAND N times; prints only "repeat <command> OK=n ..."
+ *   repeat N COMMAND...   run COMMAND N times (several: separated by " ; "); prints only
+ *                         "repeat <command> OK=n WARNING=n ... seconds S" (all their statuses)
  *   print_log ON          0: the logger formats messages but prints none (it counts them)
  *   log_count             "log_count N": the messages the logger received so far
  *
@@ -158,7 +159,8 @@ static double now = 0.0; /* end of the last step that returned OK */
 
 static void run(char *line);
 
-/* repeat N COMMAND...: COMMAND N times, then one line with the statuses it returned. */
+/* repeat N COMMAND [; COMMAND]...: the commands N times, then one line with the statuses
+ * they returned and the time they took. */
 static void repeat(char *rest) {
     long n = 0;
     int used = 0;
@@ -166,14 +168,25 @@ static void repeat(char *rest) {
         printf("bad repeat\n");
         return;
     }
-    char *command = rest + used, *copy = malloc(strlen(command) + 1);
+    char *commands = rest + used, *copy = malloc(strlen(commands) + 1);
     memset(counts, 0, sizeof counts);
     quiet = 1;
-    for (long i = 0; i < n; i++) run(strcpy(copy, command));
+    double started = seconds();
+    for (long i = 0; i < n; i++) {
+        strcpy(copy, commands);
+        for (char *next = copy, *end; next; next = end) {
+            if ((end = strstr(next, " ; ")) != NULL) {
+                *end = '\0';
+                end += 3;
+            }
+            run(next);
+        }
+    }
+    double spent = seconds() - started;
     quiet = 0;
-    printf("repeat %.*s OK=%ld WARNING=%ld DISCARD=%ld ERROR=%ld FATAL=%ld\n",
-           (int)strcspn(command, " "), command, counts[0], counts[1], counts[2], counts[3],
-           counts[4]);
+    printf("repeat %.*s OK=%ld WARNING=%ld DISCARD=%ld ERROR=%ld FATAL=%ld seconds %.6f\n",
+           (int)strcspn(commands, " "), commands, counts[0], counts[1], counts[2], counts[3],
+           counts[4], spent);
     free(copy);
 }
 
