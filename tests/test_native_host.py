@@ -5,7 +5,6 @@ built the FMU), loading the FMU's Linux binary with dlopen as a simulator does.
 """
 
 import math
-import os
 import re
 import shutil
 import subprocess
@@ -414,22 +413,12 @@ def test_a_log_category_of_any_bytes_is_an_error_with_a_message(host, fmu_folder
 
 
 # --- resource folders: any name, and only this build's ----------------------------------------
-def _copy(fmu_folder, parent, name):
-    """The extracted FMU copied into ``parent/name`` (bytes: any file name): its library,
-    and the resources' URI as RFC 3986 percent-encodes the name."""
-    import urllib.parse
-    folder = os.path.join(os.fsencode(parent), name)
-    shutil.copytree(os.fsencode(fmu_folder[0]), folder)
-    uri = "file://" + urllib.parse.quote(os.path.join(folder, b"resources"))
-    return Path(os.fsdecode(folder)), uri
-
-
 @pytest.mark.parametrize("name", [b"caf\xe9", b"x%20y", b"100%", b"file:x", b"a b%2Fc"])
 def test_a_resource_folder_of_any_name_loads(host, fmu_folder, tmp_path, name):
     """Not UTF-8 (it crashed pythonfmu's binary), or with '%' (pythonfmu replaced "%20" by a
     space: "x%20y", encoded x%2520y, could not be loaded), or with "file:"."""
     _, _, _, vrs = fmu_folder
-    folder, uri = _copy(fmu_folder, tmp_path, name)
+    folder, uri = host_fuzz.copy_extraction(fmu_folder[0], tmp_path, name)
     if name == b"x%20y":
         assert "x%2520y" in uri
     library = folder / "binaries" / "linux64" / "PoppetValve.so"
@@ -488,22 +477,12 @@ def test_python_s_caches_in_the_resources_do_not_count(host, fmu_folder, tmp_pat
 
 
 # --- serialized states: checked whole at fmi2DeSerializeFMUstate -------------------------------
-def _serialized_state(host, fmu_folder, tmp_path):
-    _, library, _, vrs = fmu_folder
-    good = tmp_path / "good.bin"
-    proc = run_host(host, library, [instantiate(fmu_folder), "setup 0", "enter", "exit",
-                                    f"set_real {vrs['p_command']} 3e6", "advance 0.01",
-                                    "get_state", f"serialize {good}"])
-    assert statuses(proc.stdout, "serialize") == ["OK"]
-    return good.read_bytes()
-
-
 def test_a_broken_serialized_state_is_refused_at_deserialize(host, fmu_folder, tmp_path):
     """A valid header followed by a payload that is not JSON, a JSON list, a state cut 20
     bytes short, values out of range, random bytes: each was accepted (OK) before, and the
     error came only at fmi2SetFMUstate."""
-    _, library, _, vrs = fmu_folder
-    good = _serialized_state(host, fmu_folder, tmp_path)
+    folder, library, guid, vrs = fmu_folder
+    good = host_fuzz.serialized_state(host, folder, guid, vrs, tmp_path, CLEAN_ENV)
     head, payload = good[:bundle.STATE_HEADER_SIZE], good[bundle.STATE_HEADER_SIZE:]
     broken = {"not JSON": head + b"{not json", "a JSON list": head + b"[1, 2]",
               "cut short": good[:-20],
@@ -653,21 +632,9 @@ def test_long_rests_between_cycles_give_the_plain_models_trajectory(host, fmu_fo
 # --- any call sequence --------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def fuzz_target(host, fmu_folder, tmp_path_factory):
-    """host_fuzz.Target: the plain extraction and one whose folder name is not UTF-8 and holds
-    "%20", damaged states made from a real one."""
-    _, _, guid, vrs = fmu_folder
-    folder = tmp_path_factory.mktemp("fuzz")
-    _, odd_uri = _copy(fmu_folder, folder, b"caf\xe9 x%20y")
-    good = _serialized_state(host, fmu_folder, folder)
-    files = []
-    for k, data in enumerate(host_fuzz.damaged_states(np.random.default_rng(0), good, 12)):
-        files.append(folder / f"damaged{k}.bin")
-        files[-1].write_bytes(data)
-    (folder / "good.bin").write_bytes(good)
-    return host_fuzz.Target(guid=guid, vrs=vrs,
-                            uris=[(fmu_folder[0] / "resources").as_uri(), odd_uri],
-                            state_files=[str(f) for f in files + [folder / "good.bin"]],
-                            state_file=str(folder / "state.bin"))
+    folder, _, guid, vrs = fmu_folder
+    return host_fuzz.make_target(host, folder, guid, vrs, tmp_path_factory.mktemp("fuzz"),
+                                 CLEAN_ENV)
 
 
 def _fuzz(host, fmu_folder, fuzz_target, seed):

@@ -17,7 +17,11 @@ message that is not UTF-8.
 
 import collections
 import dataclasses
+import os
+import shutil
 import subprocess
+import urllib.parse
+from pathlib import Path
 
 import numpy as np
 
@@ -85,7 +89,8 @@ class Target:
 def random_script(rng, target, length=200):
     """A random sequence of fmi2_host.c commands."""
     vrs = target.vrs
-    real_vrs = list(range(0, 26)) + ODD_VRS
+    known = sorted(set(vrs.values()))  # every variable (Reals, Integers) and some that are not
+    real_vrs = known + [known[-1] + 1, known[-1] + 2] + ODD_VRS
     choices = {  # the first ones lead on, the others are mostly refused
         "advance": 50, "command": 10, "reinit": 10, "get_state": 6, "set_state": 6,
         "serialize": 3, "deserialize": 4, "free_state": 2, "outputs": 4,
@@ -139,6 +144,45 @@ def random_script(rng, target, length=200):
         else:
             script.append(kind)
     return script
+
+
+def copy_extraction(extracted, parent, name):
+    """The extracted FMU copied into ``parent/name`` (bytes: any file name); returns the
+    copy and its resources' URI, the name percent-encoded as RFC 3986 asks."""
+    folder = os.path.join(os.fsencode(parent), name)
+    shutil.copytree(os.fsencode(extracted), folder)
+    uri = "file://" + urllib.parse.quote(os.path.join(folder, b"resources"))
+    return Path(os.fsdecode(folder)), uri
+
+
+def serialized_state(host, extracted, guid, vrs, folder, env):
+    """A serialized state of the FMU, taken in the C host after 10 ms of opening."""
+    path = Path(folder) / "good.bin"
+    script = [f"instantiate valve {guid} {(Path(extracted) / 'resources').as_uri()} 1",
+              "setup 0", "enter", "exit", f"set_real {vrs['p_command']} 3e6", "advance 0.01",
+              "get_state", f"serialize {path}"]
+    proc = subprocess.run([str(host), str(Path(extracted) / "binaries" / "linux64" /
+                                          "PoppetValve.so")],
+                          input="\n".join(script) + "\n", capture_output=True, text=True,
+                          env=env, timeout=300)
+    if "serialize OK" not in proc.stdout:
+        raise RuntimeError("no state could be serialized:\n" + proc.stdout[-2000:])
+    return path.read_bytes()
+
+
+def make_target(host, extracted, guid, vrs, folder, env, damaged=12, seed=0):
+    """A Target: the extraction and a copy whose folder name is not UTF-8 and holds "%20",
+    and ``damaged`` states made from a real one (damaged_states)."""
+    folder = Path(folder)
+    _, odd_uri = copy_extraction(extracted, folder, b"caf\xe9 x%20y")
+    good = serialized_state(host, extracted, guid, vrs, folder, env)
+    files = []
+    for k, data in enumerate(damaged_states(np.random.default_rng(seed), good, damaged)):
+        files.append(folder / f"damaged{k}.bin")
+        files[-1].write_bytes(data)
+    return Target(guid=guid, vrs=vrs, uris=[(Path(extracted) / "resources").as_uri(), odd_uri],
+                  state_files=[str(f) for f in files + [folder / "good.bin"]],
+                  state_file=str(folder / "state.bin"))
 
 
 def damaged_states(rng, good, count):
