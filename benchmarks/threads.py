@@ -1,0 +1,163 @@
+"""Instances of the valve FMU driven from several host threads at once, against the same
+work done one after the other: the ratio of the times, and whether the results are the
+same bits.
+
+    .venv/bin/python benchmarks/threads.py --fmu valve.fmu [--steps 3000] [--rounds 5]
+
+1. A native C host (tests/native/thread_host.c, compiled here, started with
+   ``env -i PATH=/usr/bin:/bin``): 2 and 4 instances, each with its own orifice, each set,
+   stepped and read at every step, from as many threads at once, against the same
+   instances one after the other in one thread. For each way the front can serialize its
+   calls into Python (PV_PYTHON_LOCK in fmu_src/native/valve_front.c; the front is
+   compiled here for each): 0, the interpreter's lock alone, taken per call (as pythonfmu's
+   binary does: a thread Python does not know gets a new thread state at every call); 1,
+   a lock of the front's own and the interpreter's per call; 2 (the FMU's), as 1 and every
+   host thread keeps its Python thread state; 3, as 2 without the front's lock.
+2. libcosim (libcosimc.so from the libcosimpy wheel; tests/native/cosim_parallel.c): four
+   valves of different orifices in one execution, stepped by its worker threads, against
+   one execution per valve one after the other. libcosim's fixed-step algorithm starts
+   hardware_concurrency() - 1 worker threads: on a 2-core machine one. So it runs a second
+   time as on a 4-core machine (three workers), with get_nprocs() answering 4 (a shim
+   preloaded into the host process); the table says how many threads there were.
+
+Every ratio is the fastest of ``--rounds`` runs of each way, measured side by side. The
+target (issue 13): N threads together take at most 1.1 times the sequential time, with
+bit-identical results. Not a test: it prints figures (about a minute on 2 cores).
+"""
+
+import argparse
+import re
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from valve_tools.packaging import native  # noqa: E402
+from valve_tools.running import bundle  # noqa: E402
+
+CLEAN_ENV = {"PATH": "/usr/bin:/bin"}
+TARGET = 1.1
+ORIFICES = (2e-3, 3e-3, 4e-3, 5e-3)
+LOCKS = {0: "interpreter's lock per call (pythonfmu alone)",
+         1: "front's lock + interpreter's per call",
+         2: "front's lock, thread states kept (the FMU's)",
+         3: "thread states kept, no front's lock"}
+
+
+def _value_references(fmu):
+    from fmpy import read_model_description
+    md = read_model_description(str(fmu))
+    return md.guid, {v.name: v.valueReference for v in md.modelVariables}
+
+
+def front_variants(extracted, guid):
+    """The front compiled for each PV_PYTHON_LOCK, beside pythonfmu's binary."""
+    digest = (extracted / "resources" / bundle.DIGEST_FILE).read_text().strip()
+    folder = extracted / "binaries" / "linux64"
+    return {lock: native.compile_front(guid, folder / f"front-lock{lock}.so",
+                                       bundle_digest=digest, python_lock=lock)
+            for lock in LOCKS}
+
+
+def c_host(program, library, extracted, guid, vrs, orifices, steps, rounds):
+    proc = subprocess.run([str(program), str(library), guid,
+                           (extracted / "resources").as_uri(), str(steps), "1e-4", str(rounds),
+                           *(str(vrs[n]) for n in ("p_command", "d_orifice", "x", "v")),
+                           *(repr(d) for d in orifices)],
+                          capture_output=True, text=True, env=CLEAN_ENV, check=True)
+    best = re.search(r"^best sequential (\S+) threads (\S+) ratio (\S+)$", proc.stdout, re.M)
+    pairs = re.findall(r"^instance \d+ d \S+ sequential (\S+) threads (\S+)$", proc.stdout,
+                       re.M)
+    errors = int(re.search(r"^errors (\d+)$", proc.stdout, re.M).group(1))
+    return (float(best.group(1)), float(best.group(2)), float(best.group(3)),
+            all(a == b for a, b in pairs) and errors == 0)
+
+
+#: get_nprocs() as on a machine with FAKE_NPROCS cores (libstdc++'s hardware_concurrency).
+NPROCS_SHIM = """#include <stdlib.h>
+int get_nprocs(void) { const char *n = getenv("FAKE_NPROCS"); return n ? atoi(n) : 4; }
+int get_nprocs_conf(void) { return get_nprocs(); }
+"""
+
+
+def nprocs_shim(folder):
+    source = folder / "nprocs.c"
+    source.write_text(NPROCS_SHIM)
+    subprocess.run([*native.find_compiler(), "-shared", "-fPIC", "-o", str(folder / "nprocs.so"),
+                    str(source)], check=True)
+    return folder / "nprocs.so"
+
+
+def libcosim(program, fmu, vrs, steps, rounds, cores=None, shim=None):
+    try:
+        import libcosimpy
+    except ImportError:
+        return None
+    library = Path(libcosimpy.__file__).parent / "libcosimc" / "libcosimc.so"
+    env = CLEAN_ENV if cores is None else dict(CLEAN_ENV, LD_PRELOAD=str(shim),
+                                               FAKE_NPROCS=str(cores))
+    proc = subprocess.run([str(program), str(library), str(fmu), str(steps), "100000",
+                           str(rounds), *(str(vrs[n]) for n in ("d_orifice", "x", "v", "x_max")),
+                           *(repr(d) for d in ORIFICES)],
+                          capture_output=True, text=True, env=env, check=True)
+    best = re.search(r"^best sequential (\S+) together (\S+) ratio (\S+)$", proc.stdout, re.M)
+    threads = int(re.search(r"^threads (\d+)$", proc.stdout, re.M).group(1))
+    rows = re.findall(r"^orifice \S+ sequential (\S+ \S+ \S+) together (\S+ \S+ \S+)$",
+                      proc.stdout, re.M)
+    return (float(best.group(1)), float(best.group(2)), float(best.group(3)),
+            len(rows) == len(ORIFICES) and all(a == b for a, b in rows), threads)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"))
+    parser.add_argument("--steps", type=int, default=4000,
+                        help="communication steps of 1e-4 s per instance (default 4000)")
+    parser.add_argument("--rounds", type=int, default=7)
+    args = parser.parse_args(argv)
+    fmu = Path(args.fmu).resolve()
+    guid, vrs = _value_references(fmu)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        extracted = tmp / "extracted"
+        zipfile.ZipFile(fmu).extractall(extracted)
+        variants = front_variants(extracted, guid)
+        program = native.compile_program(ROOT / "tests" / "native" / "thread_host.c",
+                                         tmp / "thread_host",
+                                         libraries=("-ldl", "-lpthread", "-lm"))
+        cosim = native.compile_program(ROOT / "tests" / "native" / "cosim_parallel.c",
+                                       tmp / "cosim_parallel")
+        print(f"instances driven from N host threads at once against one after the other "
+              f"({args.steps} steps of 1e-4 s each, set/step/get per step; the fastest of "
+              f"{args.rounds} rounds; target: ratio <= {TARGET})")
+        print(f"  {'C host, calls into Python serialized by':48s} {'N':>2s} {'one by one':>11s}"
+              f" {'threads':>9s} {'ratio':>6s}  same bits  target")
+        for lock, what in LOCKS.items():
+            for n in (2, 4):
+                sequential, threaded, ratio, same = c_host(
+                    program, variants[lock], extracted, guid, vrs, ORIFICES[:n], args.steps,
+                    args.rounds)
+                verdict = "met" if ratio <= TARGET and same else "NOT met"
+                print(f"  {lock}: {what:45s} {n:2d} {sequential:9.3f} s {threaded:7.3f} s "
+                      f"{ratio:6.2f}  {'yes' if same else 'NO':9s}  {verdict}")
+        shim = nprocs_shim(tmp)
+        for cores in (None, 4):
+            found = libcosim(cosim, fmu, vrs, min(args.steps, 2000), max(2, args.rounds - 2),
+                             cores, shim)
+            if found is None:
+                print("  libcosim: libcosimpy is not installed (a test extra)")
+                break
+            sequential, together, ratio, same, threads = found
+            verdict = "met" if ratio <= TARGET and same else "NOT met"
+            machine = "this machine" if cores is None else f"as with {cores} cores"
+            print(f"  libcosim, 4 valves, {machine + ':':17s} {threads - 1} other thread(s)"
+                  f"  4 {sequential:9.3f} s {together:7.3f} s {ratio:6.2f}"
+                  f"  {'yes' if same else 'NO':9s}  {verdict}")
+
+
+if __name__ == "__main__":
+    main()
