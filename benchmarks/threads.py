@@ -77,18 +77,10 @@ def c_host(program, library, extracted, guid, vrs, orifices, steps, rounds):
             all(a == b for a, b in pairs) and errors == 0)
 
 
-#: get_nprocs() as on a machine with FAKE_NPROCS cores (libstdc++'s hardware_concurrency).
-NPROCS_SHIM = """#include <stdlib.h>
-int get_nprocs(void) { const char *n = getenv("FAKE_NPROCS"); return n ? atoi(n) : 4; }
-int get_nprocs_conf(void) { return get_nprocs(); }
-"""
-
-
 def nprocs_shim(folder):
-    source = folder / "nprocs.c"
-    source.write_text(NPROCS_SHIM)
+    """tests/native/nprocs_shim.c compiled: get_nprocs() as on FAKE_NPROCS cores."""
     subprocess.run([*native.find_compiler(), "-shared", "-fPIC", "-o", str(folder / "nprocs.so"),
-                    str(source)], check=True)
+                    str(ROOT / "tests" / "native" / "nprocs_shim.c")], check=True)
     return folder / "nprocs.so"
 
 

@@ -317,6 +317,30 @@ def test_libcosim_as_a_native_host_with_a_clean_environment(valve_fmu, fmu_folde
     assert (x, v, x_max) == pytest.approx(expected, rel=1e-9)
 
 
+def test_libcosim_steps_four_valves_from_its_worker_threads_with_the_same_bits(
+        fmu_folder, valve_fmu, libcosimc, tmp_path):
+    """Four valves of different orifices in one execution, stepped by three libcosim worker
+    threads (as on a 4-core machine: get_nprocs() answers 4), give the bits each gives in
+    an execution of its own. benchmarks/threads.py prints the time ratio."""
+    _, _, _, vrs = fmu_folder
+    native_dir = Path(__file__).parent / "native"
+    program = native.compile_program(native_dir / "cosim_parallel.c", tmp_path / "cosim")
+    shim = tmp_path / "nprocs.so"
+    subprocess.run([*native.find_compiler(), "-shared", "-fPIC", "-o", str(shim),
+                    str(native_dir / "nprocs_shim.c")], check=True)
+    proc = subprocess.run([str(program), str(libcosimc), str(valve_fmu), "1000", "100000", "1",
+                           *(str(vrs[n]) for n in ("d_orifice", "x", "v", "x_max")),
+                           "0.002", "0.003", "0.004", "0.005"], capture_output=True, text=True,
+                          env=dict(CLEAN_ENV, LD_PRELOAD=str(shim), FAKE_NPROCS="4"),
+                          timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-2000:]
+    assert "threads 4" in proc.stdout  # the main thread and three workers
+    rows = re.findall(r"^orifice (\S+) sequential (\S+ \S+ \S+) together (\S+ \S+ \S+)$",
+                      proc.stdout, re.M)
+    assert len(rows) == 4 and all(alone == together for _, alone, together in rows), rows
+    assert len({alone for _, alone, _ in rows}) == 4  # four different runs
+
+
 def test_libcosimpy_as_a_python_host(valve_fmu, fmu_folder, libcosimc):
     _, _, _, vrs = fmu_folder
     code = f"""
