@@ -266,6 +266,128 @@ def test_a_state_restores_the_fmi_state_it_was_taken_in(valve_fmu):
         fmu.free_state(early)
 
 
+def test_a_buffer_of_the_wrong_size_is_refused_at_serialize(valve_fmu):
+    from ctypes import byref, c_size_t, create_string_buffer
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize() == "OK"
+        state = fmu.get_state()
+        slave, size = fmu.slave, c_size_t()
+        slave.fmi2SerializedFMUstateSize(slave.component, state, byref(size))
+        size = size.value
+        buffer = create_string_buffer(size)
+        assert fmu.call("fmi2SerializeFMUstate", slave.component, state, buffer,
+                        size - 1) == "ERROR"
+        assert f"size = {size - 1}, expected {size}" in errors(fmu)[-1]
+        assert in_error_state(fmu)
+
+
+def test_a_state_this_fmu_did_not_make_is_refused(valve_fmu):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
+        assert fmu.do_step(0.0, 1e-3) == "OK"
+        x = fmu.get("x")
+        assert fmu.call("fmi2SetFMUstate", fmu.slave.component, None) == "ERROR"
+        assert "not a state of this FMU" in errors(fmu)[-1]
+        assert fmu.get("x") == x and in_error_state(fmu)
+
+
+# --- strings, pointers, statuses, capabilities ----------------------------------------------
+def test_a_string_value_that_is_not_utf8_is_an_error_and_reset_leads_on(valve_fmu):
+    from fmpy.fmi2 import fmi2String, fmi2ValueReference
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize() == "OK"
+        vr, value = (fmi2ValueReference * 1)(0), (fmi2String * 1)(b"caf\xe9")
+        assert fmu.call("fmi2SetString", fmu.slave.component, vr, 1, value) == "ERROR"
+        assert "value[0] (valueReference 0) is not UTF-8 (byte 3 is 0xE9)" in errors(fmu)[-1]
+        assert in_error_state(fmu)
+        assert recovers_by_reset(fmu)
+
+
+def test_a_log_category_of_any_bytes_is_an_error(valve_fmu):
+    from fmpy.fmi2 import fmi2String
+    with FmuInstance(valve_fmu) as fmu:
+        categories = (fmi2String * 1)(b"log\xffEvents%s")
+        assert fmu.call("fmi2SetDebugLogging", fmu.slave.component, 1, 1, categories) == "ERROR"
+        assert 'unknown log category "log\\xFFEvents%s"' in errors(fmu)[-1]
+        assert recovers_by_reset(fmu)
+
+
+@pytest.mark.parametrize("function", ["fmi2GetReal", "fmi2SetReal", "fmi2GetFMUstate"])
+def test_a_null_pointer_is_an_error(valve_fmu, function):
+    from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize() == "OK"
+        component = fmu.slave.component
+        args = {"fmi2GetReal": (component, None, 1, (fmi2Real * 1)()),
+                "fmi2SetReal": (component, (fmi2ValueReference * 1)(0), 1, None),
+                "fmi2GetFMUstate": (component, None)}[function]
+        assert fmu.call(function, *args) == "ERROR"
+        assert "is NULL" in errors(fmu)[-1]
+        assert in_error_state(fmu)
+
+
+@pytest.mark.parametrize("start, stop, expected", [
+    (math.nan, None, "startTime = nan s is not finite"),
+    (math.inf, None, "startTime = inf s is not finite"),
+    (1.0, 0.5, "stopTime = 0.5 s is before startTime = 1 s"),
+])
+def test_a_start_that_is_not_finite_or_a_stop_before_it_is_an_error(valve_fmu, start, stop,
+                                                                    expected):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.call("setupExperiment", None, start, stop) == "ERROR"
+        assert expected in errors(fmu)[-1]
+        assert recovers_by_reset(fmu)
+
+
+def test_a_status_the_fmu_does_not_have_is_discarded_and_nothing_changes(valve_fmu):
+    from ctypes import byref, c_char_p, c_double, c_int
+    from fmpy.fmi2 import fmi2DoStepStatus, fmi2LastSuccessfulTime, fmi2PendingStatus
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
+        assert fmu.do_step(0.0, 1e-3) == "OK"
+        component = fmu.slave.component
+        for function, kind, value in (("fmi2GetStatus", fmi2DoStepStatus, c_int()),
+                                      ("fmi2GetIntegerStatus", fmi2LastSuccessfulTime, c_int()),
+                                      ("fmi2GetStringStatus", fmi2PendingStatus, c_char_p()),
+                                      ("fmi2GetRealStatus", fmi2DoStepStatus, c_double()),
+                                      ("fmi2GetBooleanStatus", fmi2DoStepStatus, c_int())):
+            assert fmu.call(function, component, kind, byref(value)) == "DISCARD", function
+        assert fmu.do_step(1e-3, 1e-3) == "OK"  # nothing changed
+        assert fmu.slave.getRealStatus(fmi2LastSuccessfulTime) == 2e-3
+
+
+@pytest.mark.parametrize("function", ["fmi2GetDirectionalDerivative",
+                                      "fmi2SetRealInputDerivatives",
+                                      "fmi2GetRealOutputDerivatives"])
+def test_a_capability_the_fmu_does_not_declare_is_an_error(valve_fmu, function):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize() == "OK"
+        fmu.messages.clear()
+        component = fmu.slave.component
+        args = (component, None, 0, None, 0, None, None) if "Directional" in function else (
+            component, None, 0, None, None)
+        assert fmu.call(function, *args) == "ERROR"
+        assert "is not supported" in errors(fmu)[-1]
+        assert in_error_state(fmu)
+
+
+def test_the_last_successful_time_follows_set_fmu_state_and_reset(valve_fmu):
+    from fmpy.fmi2 import fmi2LastSuccessfulTime
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
+        assert fmu.do_step(0.0, 1e-2) == "OK"
+        state = fmu.get_state()
+        data = fmu.serialize(state)
+        assert fmu.do_step(1e-2, 1e-2) == "OK"
+        assert fmu.set_state(state) == "OK"
+        assert fmu.slave.getRealStatus(fmi2LastSuccessfulTime) == 1e-2
+        assert fmu.reset() == "OK" and fmu.initialize(start_time=0.5) == "OK"
+        assert fmu.slave.getRealStatus(fmi2LastSuccessfulTime) == 0.5
+        assert fmu.set_state(fmu.deserialize(data)) == "OK"
+        assert fmu.slave.getRealStatus(fmi2LastSuccessfulTime) == 1e-2
+        fmu.free_state(state)
+
+
 # --- call sequences -----------------------------------------------------------------------
 @pytest.mark.parametrize("sequence, expected", [
     (["doStep"], "fmi2DoStep is not allowed in the state 'instantiated'"),

@@ -14,6 +14,9 @@ The rules behind the choices:
   validity range (section 2.1.3, footnote): the value is not taken and the instance goes on.
 - A step that cannot be carried out at all is ``fmi2Error`` (section 4.2.2); the FMU never
   computes only part of a step, so ``fmi2DoStep`` never returns ``fmi2Discard``.
+- No argument gives ``fmi2Fatal``: a string of any bytes, a number of any value, a state of
+  any bytes is refused with ``fmi2Error`` (or ``NULL`` from ``fmi2Instantiate``) and a
+  message; benchmarks/host_fuzz.py counts crashes and fatal statuses over random calls.
 """
 
 from dataclasses import dataclass
@@ -51,15 +54,43 @@ STATUS_TABLE = (
         "fmi2Error", f"nothing is computed; {ERROR_STATE}"),
     Row("a step size that is not finite and positive", "fmi2DoStep", "fmi2Error",
         f"nothing is computed; {ERROR_STATE}"),
-    Row("a serialized state of another FMU (GUID) or not a state at all",
-        "fmi2DeSerializeFMUstate", "fmi2Error", f"no state is made; {ERROR_STATE}"),
-    Row("a state whose values are not finite, out of range or inconsistent (x outside "
-        "[0, x_stroke], direction not -1/0/+1, ...)", "fmi2SetFMUstate", "fmi2Error",
+    Row("a start time that is not finite, or a stop time before the start time",
+        "fmi2SetupExperiment", "fmi2Error", ERROR_STATE),
+    Row("serialized bytes that are not a whole state of this FMU that can be restored: another "
+        "FMU's GUID, another build, not a state at all, cut short or followed by more bytes, a "
+        "damaged header, a payload that is not the slave's JSON object, values of the wrong "
+        "type, not finite, out of range or inconsistent (x outside [0, x_stroke], direction "
+        "not -1/0/+1, ...)", "fmi2DeSerializeFMUstate", "fmi2Error",
+        f"no state is made; {ERROR_STATE}"),
+    Row("an FMU state that this FMU did not make (NULL, or not from its fmi2GetFMUstate or "
+        "fmi2DeSerializeFMUstate); the slave checks every state again when it is restored",
+        "fmi2SetFMUstate (and fmi2GetFMUstate, fmi2FreeFMUstate, "
+        "fmi2SerializedFMUstateSize, fmi2SerializeFMUstate)", "fmi2Error",
         f"the previous state is kept; {ERROR_STATE}"),
-    Row("a call the FMI 2.0 co-simulation state machine does not allow now (section 4.2.4)",
+    Row("a buffer size that is not fmi2SerializedFMUstateSize's", "fmi2SerializeFMUstate",
+        "fmi2Error", f"nothing is written; {ERROR_STATE}"),
+    Row("a string value that is not UTF-8 (any other string value is refused as the set of a "
+        "variable the FMU does not have: it has no String variable)", "fmi2SetString",
+        "fmi2Error", f"the value is not taken; {ERROR_STATE}"),
+    Row("a log category that is not one of the FMU's (any bytes)", "fmi2SetDebugLogging",
+        "fmi2Error", f"the categories stay as they were; {ERROR_STATE}"),
+    Row("a NULL pointer where the call needs one (vr or value with nvr > 0, a state, a size, "
+        "categories), or a component that is not an instance of this FMU",
+        "that call", "fmi2Error", f"{ERROR_STATE} (a component that is not an instance: "
+        "nothing changes)"),
+    Row("a status the FMU does not have: fmi2GetStatus, fmi2GetIntegerStatus, "
+        "fmi2GetStringStatus, fmi2GetRealStatus but fmi2LastSuccessfulTime, "
+        "fmi2GetBooleanStatus but fmi2Terminated (fmi2LastSuccessfulTime follows "
+        "fmi2SetFMUstate and fmi2Reset)", "that call", "fmi2Discard", "nothing changes"),
+    Row("a function of a capability the FMU does not declare (directional derivatives, input "
+        "derivatives, output derivatives)", "that call", "fmi2Error", ERROR_STATE),
+    Row("a call the FMI 2.0 co-simulation state machine does not allow now (section 4.2.4; "
+        "fmi2EnterInitializationMode also needs fmi2SetupExperiment first)",
         "that call", "fmi2Error", ERROR_STATE),
     Row("a GUID or fmuType that is not this FMU's, a resource location that is not a local "
-        "file URI of its resources folder, no usable libpython", "fmi2Instantiate", "NULL",
+        "file URI of its resources folder, resources of another build of the FMU or changed "
+        "after the build (the bundle digest), no usable libpython (any instance name, and a "
+        "folder of any name, are accepted)", "fmi2Instantiate", "NULL",
         "a message says what was expected"),
 )
 
