@@ -20,9 +20,11 @@ same bits.
    time as on a 4-core machine (three workers), with get_nprocs() answering 4 (a shim
    preloaded into the host process); the table says how many threads there were.
 
-Every ratio is the fastest of ``--rounds`` runs of each way, measured side by side. The
-target (issue 13): N threads together take at most 1.1 times the sequential time, with
-bit-identical results. Not a test: it prints figures (about a minute on 2 cores).
+Every round runs both ways one right after the other, so their ratio sees the same load
+on the machine; the figure is the median of the rounds' ratios (the times shown are the
+fastest of each way). The target (issue 13): N threads together take at most 1.1 times the
+sequential time, with bit-identical results. Not a test: it prints figures (a few minutes
+on 2 cores).
 """
 
 import argparse
@@ -63,6 +65,13 @@ def front_variants(extracted, guid):
             for lock in LOCKS}
 
 
+def median_ratio(stdout, names):
+    """The median over the rounds of (time of names[1]) / (time of names[0])."""
+    import statistics
+    rounds = re.findall(rf"^round \d+ {names[0]} (\S+) {names[1]} (\S+)$", stdout, re.M)
+    return statistics.median(float(b) / float(a) for a, b in rounds)
+
+
 def c_host(program, library, extracted, guid, vrs, orifices, steps, rounds):
     proc = subprocess.run([str(program), str(library), guid,
                            (extracted / "resources").as_uri(), str(steps), "1e-4", str(rounds),
@@ -73,7 +82,8 @@ def c_host(program, library, extracted, guid, vrs, orifices, steps, rounds):
     pairs = re.findall(r"^instance \d+ d \S+ sequential (\S+) threads (\S+)$", proc.stdout,
                        re.M)
     errors = int(re.search(r"^errors (\d+)$", proc.stdout, re.M).group(1))
-    return (float(best.group(1)), float(best.group(2)), float(best.group(3)),
+    return (float(best.group(1)), float(best.group(2)),
+            median_ratio(proc.stdout, ("sequential", "threads")),
             all(a == b for a, b in pairs) and errors == 0)
 
 
@@ -100,7 +110,8 @@ def libcosim(program, fmu, vrs, steps, rounds, cores=None, shim=None):
     threads = int(re.search(r"^threads (\d+)$", proc.stdout, re.M).group(1))
     rows = re.findall(r"^orifice \S+ sequential (\S+ \S+ \S+) together (\S+ \S+ \S+)$",
                       proc.stdout, re.M)
-    return (float(best.group(1)), float(best.group(2)), float(best.group(3)),
+    return (float(best.group(1)), float(best.group(2)),
+            median_ratio(proc.stdout, ("sequential", "together")),
             len(rows) == len(ORIFICES) and all(a == b for a, b in rows), threads)
 
 
@@ -109,7 +120,7 @@ def main(argv=None):
     parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"))
     parser.add_argument("--steps", type=int, default=4000,
                         help="communication steps of 1e-4 s per instance (default 4000)")
-    parser.add_argument("--rounds", type=int, default=7)
+    parser.add_argument("--rounds", type=int, default=9)
     args = parser.parse_args(argv)
     fmu = Path(args.fmu).resolve()
     guid, vrs = _value_references(fmu)
@@ -124,8 +135,9 @@ def main(argv=None):
         cosim = native.compile_program(ROOT / "tests" / "native" / "cosim_parallel.c",
                                        tmp / "cosim_parallel")
         print(f"instances driven from N host threads at once against one after the other "
-              f"({args.steps} steps of 1e-4 s each, set/step/get per step; the fastest of "
-              f"{args.rounds} rounds; target: ratio <= {TARGET})")
+              f"({args.steps} steps of 1e-4 s each, set/step/get per step; times: the fastest "
+              f"of {args.rounds} rounds, ratio: the median of the rounds'; target: ratio <= "
+              f"{TARGET})")
         print(f"  {'C host, calls into Python serialized by':48s} {'N':>2s} {'one by one':>11s}"
               f" {'threads':>9s} {'ratio':>6s}  same bits  target")
         for lock, what in LOCKS.items():
@@ -138,8 +150,7 @@ def main(argv=None):
                       f"{ratio:6.2f}  {'yes' if same else 'NO':9s}  {verdict}")
         shim = nprocs_shim(tmp)
         for cores in (None, 4):
-            found = libcosim(cosim, fmu, vrs, min(args.steps, 2000), max(2, args.rounds - 2),
-                             cores, shim)
+            found = libcosim(cosim, fmu, vrs, min(args.steps, 2000), args.rounds, cores, shim)
             if found is None:
                 print("  libcosim: libcosimpy is not installed (a test extra)")
                 break

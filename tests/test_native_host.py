@@ -597,9 +597,9 @@ def thread_host(tmp_path_factory):
                                   libraries=("-ldl", "-lpthread", "-lm"))
 
 
-def run_threads(thread_host, fmu_folder, library, orifices, steps=1500, rounds=3):
-    """thread_host's figures: (ratio threads / sequential, {orifice: (sequential hash,
-    threaded hash)}, errors)."""
+def run_threads(thread_host, fmu_folder, library, orifices, steps=1500, rounds=5):
+    """thread_host's figures: (the median of the rounds' ratios threads / sequential,
+    {orifice: (sequential hash, threaded hash)}, errors)."""
     folder, _, guid, vrs = fmu_folder
     proc = subprocess.run([str(thread_host), str(library), guid,
                            (folder / "resources").as_uri(), str(steps), "1e-4", str(rounds),
@@ -607,7 +607,8 @@ def run_threads(thread_host, fmu_folder, library, orifices, steps=1500, rounds=3
                            *(repr(d) for d in orifices)],
                           capture_output=True, text=True, env=CLEAN_ENV, timeout=600)
     assert proc.returncode == 0, proc.stdout + proc.stderr[-2000:]
-    ratio = float(re.search(r"^best .* ratio (\S+)$", proc.stdout, re.M).group(1))
+    rounds = re.findall(r"^round \d+ sequential (\S+) threads (\S+)$", proc.stdout, re.M)
+    ratio = sorted(float(b) / float(a) for a, b in rounds)[len(rounds) // 2]  # the median
     hashes = {float(m[0]): (m[1], m[2]) for m in
               re.findall(r"^instance \d+ d (\S+) sequential (\S+) threads (\S+)$", proc.stdout,
                          re.M)}
