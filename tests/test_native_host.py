@@ -453,6 +453,23 @@ def test_a_resource_folder_of_any_name_loads(host, fmu_folder, tmp_path, name):
     assert "instantiate ok" in proc.stdout and statuses(proc.stdout, "advance") == ["OK"]
 
 
+@pytest.mark.skipif(not DISTRIBUTION_LIBPYTHON.is_file(),
+                    reason=f"no second Python on this machine ({DISTRIBUTION_LIBPYTHON})")
+def test_a_folder_and_a_name_that_are_not_utf8_also_with_the_distribution_s_python(
+        host, fmu_folder, tmp_path):
+    """Debian's libpython returned NULL for such a folder where the build's crashed."""
+    _, _, guid, vrs = fmu_folder
+    folder, uri = host_fuzz.copy_extraction(fmu_folder[0], tmp_path, NOT_UTF8)
+    library = folder / "binaries" / "linux64" / "PoppetValve.so"
+    env = dict(CLEAN_ENV, POPPET_VALVE_LIBPYTHON=str(DISTRIBUTION_LIBPYTHON))
+    proc = run_host(host, library, [f"instantiate {escaped(NOT_UTF8)} {guid} {uri} 1",
+                                    "python_info", "setup 0", "enter", "exit",
+                                    f"set_real {vrs['p_command']} 3e6", "advance 0.01"], env=env)
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-2000:]
+    assert "instantiate ok" in proc.stdout and "/usr/lib/python3.11/os.py" in proc.stdout
+    assert statuses(proc.stdout, "advance") == ["OK"]
+
+
 @pytest.fixture(scope="module")
 def another_build(tmp_path_factory):
     """The resources of a valve FMU built again from the same sources (another GUID)."""
