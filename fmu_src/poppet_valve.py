@@ -39,13 +39,16 @@ call as that call's status (and keeps FMI 2.0's state machine):
 - ``fmi2Discard``: an input that is not finite or outside its range, at ``fmi2SetReal``
   (FMI 2.0, section 2.1.3): the value is not taken, and the next ``doStep`` is refused
   with fmi2Error until a valid value is set.
+- ``fmi2Warning`` (the value is taken, the run goes on): liquid inventory set while the
+  poppet is not seated (it waits for the seat); an input pressure below 0.1 bar absolute or
+  below ``p_vapour`` (bar entered as Pa, gauge as absolute: once per input,
+  ``valve_model.parameters.pressure_mistake``); ``x_air`` longer than ``x_stroke`` (it
+  runs as the no-oil case, ``liquid_never_reaches``).
 
 Messages carry the categories declared in ``log_categories``: ``logEvents`` (status OK)
 reports the valve's events with their times; the others are named after their status.
-Under the front they go into ``front_messages``, a list of (status, category, text) that
-the front empties after every call (it finds the instance in ``FRONT_INSTANCES`` by the
-instance name it gave pythonfmu); pythonfmu's own queue would keep every message's text
-for the life of the process (its binary never releases what it read from a message).
+Under the front they go into a list the front empties after every call (``front_channel``:
+pythonfmu's own queue would keep every message's text for the life of the process).
 
 Without the front (an FMU built on a machine without a C compiler, or the Windows binary)
 the statuses are pythonfmu's own: every call returns fmi2OK and a refused value shows up as
@@ -71,17 +74,22 @@ import weakref
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
+if __package__:  # the slave's side of the native front's contract (its messages)
+    from .front_channel import FrontChannel
+else:
+    from front_channel import FrontChannel
+
 try:  # never raise while pythonfmu's binary loads this module: that crashes the host
     if __package__:  # inside the FMU: the model bundled beside this module
         from .valve_model import (CALCULATED, EVENT_DESCRIPTIONS, INPUT_SPECS, INVENTORY,
                                   OUTPUT_SPECS, SEATED, SPECS, STANDARD_UPSTREAM_PRESSURE,
-                                  ValveModel, ValveParameters, load_calibration,
-                                  reference_history)
+                                  ValveModel, ValveParameters, liquid_never_reaches,
+                                  load_calibration, pressure_mistake, reference_history)
     else:  # the source tree
         from valve_model import (CALCULATED, EVENT_DESCRIPTIONS, INPUT_SPECS, INVENTORY,
                                  OUTPUT_SPECS, SEATED, SPECS, STANDARD_UPSTREAM_PRESSURE,
-                                 ValveModel, ValveParameters, load_calibration,
-                                 reference_history)
+                                 ValveModel, ValveParameters, liquid_never_reaches,
+                                 load_calibration, pressure_mistake, reference_history)
     # This build's defaults and reference command history, read once: its extraction
     # folder may be deleted later while the process keeps the module.
     _CALIBRATION = load_calibration()
@@ -94,10 +102,6 @@ except Exception as _exc:  # reported by every instance, see PoppetValve.__init_
 
 INPUT_NAMES = ("p_command", "p_upstream")
 EVENTS = "logEvents"
-#: Instance names the native front gives pythonfmu; such an instance logs for the front.
-FRONT_PREFIX = "poppet-valve-front/"
-#: Instances made for the front, by name, until it takes them (valve_front.c: bind_slave).
-FRONT_INSTANCES = {}
 #: Private to the native front (never shown to the host): "I rest". After a step that
 #: leaves the model resting under the held inputs, the front completes the next steps
 #: itself, without calling this class, until a value is set to something new; before any
@@ -110,7 +114,7 @@ _STATE_VERSION = 3
 TIME_TOLERANCE = 1e-9
 
 
-class PoppetValve(Fmi2Slave):
+class PoppetValve(FrontChannel, Fmi2Slave):
     """Pneumatically operated poppet valve with air/oil damping (see the module docstring)."""
 
     author = "poppet-valve-fmu"
@@ -127,10 +131,6 @@ class PoppetValve(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.front_messages = None  # [(status, category, text)] for the front, else None
-        if str(self.instance_name).startswith(FRONT_PREFIX):
-            self.front_messages = []
-            FRONT_INSTANCES[self.instance_name] = self
         self._error = _LOAD_ERROR  # the first fmi2Error: without the front, doStep refuses
         self._params = dict(_DEFAULTS)
         self._valve = None       # ValveParameters of self._params, built when needed
@@ -139,6 +139,7 @@ class PoppetValve(Fmi2Slave):
                         "p_upstream": STANDARD_UPSTREAM_PRESSURE if _DEFAULTS else math.nan}
         self._command_set = False  # the host has set p_command: only its value counts
         self._refused = {}  # input name -> why its last value was refused
+        self._warned = set()  # inputs already warned of an implausibly low pressure
         self._readout = None  # the outputs, computed when first read after a change
         self._held = None     # (p_command, p_upstream) applied at the end of the last step
         self._start_time = 0.0
@@ -235,6 +236,8 @@ class PoppetValve(Fmi2Slave):
             except ValueError as exc:
                 self._refuse(f"invalid parameter: {exc} (it stays {present!r} {spec.unit})")
                 return
+            if name in ("x_air", "x_stroke"):
+                self._note_no_liquid(dict(self._params, **self._pending, **{name: new}))
             if model is not None and name in INVENTORY and model.phase != SEATED:
                 self._pending[name] = new
                 self.log(f"{name} = {new!r} {spec.unit} set while the poppet is not seated (x = "
@@ -264,7 +267,25 @@ class PoppetValve(Fmi2Slave):
                 self._refused.pop(name, None)
                 if self._model is None:
                     self._readout = None  # initialization: the outputs follow the inputs
+                self._note_low_pressure(name)
         return setter
+
+    def _note_low_pressure(self, name):
+        """fmi2Warning, once per input, for a pressure that is almost surely a unit mistake."""
+        if name in self._warned:
+            return
+        note = pressure_mistake(name, self._inputs[name], self._params["p_vapour"],
+                                self._params["p_ambient"])
+        if note:
+            self._warned.add(name)
+            self.log(note, Fmi2Status.warning)
+
+    def _note_no_liquid(self, params):
+        """fmi2Warning when x_air or x_stroke is set so that the liquid never reaches the
+        orifice (accepted: the valve runs as the no-oil case)."""
+        note = liquid_never_reaches(params["x_air"], params["x_stroke"])
+        if note:
+            self.log(note, Fmi2Status.warning)
 
     def _read_only_setter(self, name):
         self = weakref.proxy(self)  # no reference cycle: pythonfmu frees an instance at once
@@ -438,13 +459,6 @@ class PoppetValve(Fmi2Slave):
         except Exception as exc:
             return {"invalid": f"the serialized FMU state cannot be restored: {exc}"[:2000]}
         return restored
-
-    # --- messages -----------------------------------------------------------------------------
-    def log(self, msg, status=Fmi2Status.ok, category=None, debug=None):
-        """As ``Fmi2Slave.log``; under the front, into ``front_messages`` (see the docstring)."""
-        if self.front_messages is None:
-            return super().log(msg, status, category, debug)
-        self.front_messages.append((int(status), category, msg))
 
     # --- refusals -----------------------------------------------------------------------------
     def _refuse(self, message, latch=True):

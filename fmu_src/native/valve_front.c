@@ -40,7 +40,8 @@
  *    from which fmi2SetFMUstate (a valid state), fmi2Reset and fmi2FreeInstance lead out.
  *    The slave module (slavemodule.txt) offers the instances pythonfmu created for the
  *    front in a dict FRONT_INSTANCES, by the instance name the front gave them; the front
- *    takes each out of it at once.
+ *    takes each out of it at once (fmu_src/front_channel.py is the slave's side). A slave
+ *    module without it logs through pythonfmu's queue, which keeps every message.
  *  - Logging: categories (PV_CATEGORIES) filtered as fmi2Instantiate's loggingOn and
  *    fmi2SetDebugLogging ask; errors and warnings are logged unless switched off.
  *  - FMU states carry the FMI state they were taken in and the front's clock (start and last
@@ -858,13 +859,20 @@ static void take_messages(Slot *slot) {
 }
 
 /* Find the slave pythonfmu made for `slot` (the slave module's FRONT_INSTANCES[name]) and
- * keep it and its message list; 1 on success. In Python. */
+ * keep it and its message list: 1. A slave module without FRONT_INSTANCES offers no list:
+ * its messages come through pythonfmu's queue (which keeps them), 1 too. 0 if the module
+ * offers the dict but not the instance or its list. In Python. */
 static int bind_slave(Slot *slot) {
     if (slot->messages) py.dec_ref(slot->messages);
     if (slot->instance) py.dec_ref(slot->instance);
     slot->instance = slot->messages = NULL;
     PyObj *module = py.import_module(slot->module);
     PyObj *registry = module ? py.get_attr(module, "FRONT_INSTANCES") : NULL;
+    if (module && !registry) { /* not a slave made for the front */
+        py.err_clear();
+        py.dec_ref(module);
+        return 1;
+    }
     PyObj *instance = registry ? py.dict_get_item(registry, slot->name) : NULL;
     if (instance) {
         py.inc_ref(instance);
@@ -1499,7 +1507,8 @@ fmi2Status fmi2Reset(fmi2Component c) {
     take_messages(f->slot);
     leave_python(entry);
     if (s <= fmi2Warning && !bound) {
-        front_log(f, fmi2Error, "fmi2Reset: the new Python slave offers the front no messages");
+        front_log(f, fmi2Error, "fmi2Reset: the new Python slave does not offer the front its "
+                  "messages (FRONT_INSTANCES)");
         s = fmi2Error;
     }
     s = finish(f, s);
