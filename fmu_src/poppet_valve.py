@@ -237,7 +237,7 @@ class PoppetValve(FrontChannel, Fmi2Slave):
                 self._refuse(f"invalid parameter: {exc} (it stays {present!r} {spec.unit})")
                 return
             if name in ("x_air", "x_stroke"):
-                self._note_no_liquid(dict(self._params, **self._pending, **{name: new}))
+                self._note_no_liquid({**self._params, **self._pending, name: new})
             if model is not None and name in INVENTORY and model.phase != SEATED:
                 self._pending[name] = new
                 self.log(f"{name} = {new!r} {spec.unit} set while the poppet is not seated (x = "

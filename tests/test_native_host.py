@@ -455,6 +455,19 @@ def test_a_log_category_of_any_bytes_is_an_error_with_a_message(host, fmu_folder
     assert statuses(proc.stdout, "advance") == ["OK"]
 
 
+def test_the_liquid_inventory_set_again_while_open_waits_again(host, fmu_folder):
+    """The second set of x_air while the poppet was open was fmi2Fatal (a dict() of the
+    parameters with the pending value twice), and the instance was lost."""
+    _, library, _, vrs = fmu_folder
+    proc = run_host(host, library, [instantiate(fmu_folder), "setup 0", "enter", "exit",
+                                    f"set_real {vrs['p_command']} 3e6", "advance 0.01",
+                                    f"set_real {vrs['x_air']} 0.01",
+                                    f"set_real {vrs['x_air']} 0.012", "advance 0.01"])
+    assert proc.returncode == 0 and "FATAL" not in proc.stdout, proc.stdout[-2000:]
+    assert statuses(proc.stdout, "set_real") == ["OK", "WARNING", "WARNING"]
+    assert statuses(proc.stdout, "advance") == ["OK", "OK"]
+
+
 # --- resource folders: any name, and only this build's ----------------------------------------
 @pytest.mark.parametrize("name", [b"caf\xe9", b"x%20y", b"100%", b"file:x", b"a b%2Fc"])
 def test_a_resource_folder_of_any_name_loads(host, fmu_folder, tmp_path, name):
