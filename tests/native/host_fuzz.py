@@ -94,7 +94,7 @@ def random_script(rng, target, length=200):
     choices = {  # the first ones lead on, the others are mostly refused
         "advance": 50, "command": 10, "reinit": 10, "get_state": 6, "set_state": 6,
         "serialize": 3, "deserialize": 4, "free_state": 2, "outputs": 4,
-        "set_real": 4, "get_real": 1, "get_integer": 1, "step": 2, "set_string": 1,
+        "set_real": 4, "inventory": 3, "get_real": 1, "get_integer": 1, "step": 2, "set_string": 1,
         "null_calls": 1, "debug_logging": 2, "status_terminated": 1, "status_last_time": 2,
         "setup": 1, "enter": 1, "exit": 1, "terminate": 1, "reset": 1, "instantiate": 2,
         "odd_instantiate": 1, "free": 1}
@@ -124,6 +124,11 @@ def random_script(rng, target, length=200):
             script.append(f"set_real {vrs['p_command']} {rng.choice(['1e5', '25e5', '3e6'])}")
         elif kind == "setup":
             script.append(f"setup {rng.choice(['0', '1', 'nan', '-1e308', '1e308'])}")
+        elif kind == "inventory":  # tunable while seated, waits while open (twice, too)
+            names = [n for n in ("x_air", "oil_thickness", "layer2_thickness", "d_orifice")
+                     if n in vrs]
+            script.append(f"set_real {vrs[rng.choice(names)]} "
+                          f"{rng.choice(['0.002', '0.005', '0.01', '0.015', '0.02'])}")
         elif kind == "set_real":
             script.append(f"set_real {rng.choice(real_vrs)} {rng.choice(VALUES)}")
         elif kind in ("get_real", "get_integer"):
