@@ -50,8 +50,11 @@
  *    that the slave marks {"invalid": why} is refused at fmi2DeSerializeFMUstate.
  *  - Threads: every call into Python holds one lock of the front's own (PV_PYTHON_LOCK), so
  *    that instances driven from several host threads queue for it instead of handing the
- *    interpreter's lock back and forth at every call; a host thread that Python does not
- *    know keeps one Python thread state for its life.
+ *    interpreter's lock back and forth at every call, and a host thread that Python does
+ *    not know keeps one Python thread state for its life. The second matters most: with
+ *    pythonfmu's new thread state per call, threads took 3-4 times as long as the same
+ *    calls from one thread; with kept states, about as long, with or without the lock
+ *    (benchmarks/threads.py measures all four ways).
  *  - Rest: when the slave logs PV_REST_CATEGORY at the end of a step, it rests and stays at
  *    rest, with outputs that do not change, as long as no value is set to something new.
  *    Until then the front completes fmi2DoStep itself (no call into Python); before any
@@ -570,12 +573,14 @@ static int resolve_python_api(char *report, size_t size) {
 }
 
 /* --- one lock of the front's own around every call into Python --------------------------
- * With the interpreter's lock alone, threads that call in turn hand it over at every call
- * (a wake-up and a context switch each time; FMI 2.0 hosts step instances from worker
- * threads). With this lock, a thread that finds Python busy waits here, and the thread in
- * Python takes the interpreter's lock uncontended. A thread that holds the interpreter's
- * lock already (a Python host calling with it, or a logger callback calling back) does not
- * take this one: waiting for it then could deadlock. */
+ * FMI 2.0 hosts step instances from worker threads. pythonfmu's binary takes the
+ * interpreter's lock with PyGILState_Ensure at every call, which for a thread Python does
+ * not know makes a new thread state each time and deletes it after, while the other
+ * threads wait for the lock. Here such a thread keeps its thread state, and a thread that
+ * finds Python busy waits on this lock, so that the thread in Python takes the
+ * interpreter's lock uncontended. A thread that holds the interpreter's lock already (a
+ * Python host calling with it, or a logger callback calling back) does not take this one:
+ * waiting for it then could deadlock. */
 static pthread_mutex_t python_lock = PTHREAD_MUTEX_INITIALIZER;
 static pthread_key_t kept_state_key;
 static pthread_once_t kept_state_once = PTHREAD_ONCE_INIT;
