@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from valve_tools.reporting import report
+from valve_tools.studies import provenance
 from valve_tools.running.fmu_run import simulate
 from valve_tools.figures.metrics import FULLY_OPEN, measure_opening
 from valve_tools.figures.reference import ALL_FIGURES, CASES
@@ -149,8 +150,8 @@ def test_c_oil_and_the_cap_estimate_come_from_the_model(quick_report):
 
 def test_command_csv_deviation_is_given_at_and_between_its_samples(quick_report):
     data = json.loads((quick_report / "report.json").read_text(encoding="utf-8"))
-    curve = report.command_curve(data["calibration"])
-    times, pressures = report.read_csv(data["command_csv"])
+    curve = provenance.command_curve(data["calibration"])
+    times, pressures = provenance.read_csv(data["command_csv"])
     mid_t = 0.5 * (times[1:] + times[:-1])
     chord = 0.5 * (pressures[1:] + pressures[:-1])
     between = max(abs(p - curve(float(t))) for t, p in zip(mid_t, chord))

@@ -5,15 +5,20 @@ the model bundled in its ``resources/``, for the 4 mm and 2 mm orifices under th
 reference command-pressure history (``examples/reference_command_pressure.csv``), measures
 each opening (definitions in ``valve_tools.figures.metrics``) and prints the figures beside the
 paper's simulation and experiment.
+
+``run_cases`` runs every published case (Table 4's too) the same way for the report, with
+the report's ``Settings`` (``FULL``, or ``QUICK`` for the tests).
 """
 
 import argparse
 import sys
+import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from valve_tools.running.fmu_run import REFERENCE_CSV, simulate
 from valve_tools.figures.metrics import RATE_DELAY, measure_opening
-from valve_tools.figures.reference import ALL_FIGURES
+from valve_tools.figures.reference import ALL_FIGURES, CASES
 
 REPO = Path(__file__).resolve().parents[3]
 DEFAULT_CSV = REFERENCE_CSV
@@ -46,6 +51,68 @@ def run_reference_cases(fmu_path, command_csv=DEFAULT_CSV, output_interval=REFER
         figures[f"rate_phase2_{case}"] = fig.rate_phase2_after_switch  # Table 2's reading
         figures[f"rate_phase2_mean_{case}"] = fig.rate_phase2
     return figures, runs
+
+
+@dataclass(frozen=True)
+class Settings:
+    """How finely the report runs the FMU."""
+
+    mode: str
+    reference_step: float  # communication step of the published cases, s
+    stop_time: float  # of the published cases, s
+    study_comm_step: float  # communication step of the step study, s (the largest h)
+    study_max_n: int  # the finest h is study_comm_step / study_max_n
+    comm_steps: tuple  # communication steps of the input-hold check (4 mm, default h), s
+
+    @property
+    def study_divisions(self):
+        """n with h = study_comm_step / n: about 2^(k/2), integers so that h divides the step."""
+        out, k = [], 0
+        while True:
+            n = int(round(2.0 ** (k / 2.0)))
+            if n > self.study_max_n:
+                return out
+            if not out or n != out[-1]:
+                out.append(n)
+            k += 1
+
+    @property
+    def study_steps(self):
+        """The internal steps h (s) of the step study, decreasing."""
+        return [self.study_comm_step / n for n in self.study_divisions]
+
+
+FULL = Settings("full", REFERENCE_INTERVAL, REFERENCE_STOP_TIME, 1e-3, 8192,
+                (1e-3, 1e-4, 1e-5))
+QUICK = Settings("quick", 1e-4, REFERENCE_STOP_TIME, 1e-3, 1024, (1e-3, 1e-4))
+
+
+def _log(message):
+    print(message, file=sys.stderr, flush=True)
+
+
+def run_cases(fmu, command_csv, settings, log=_log):
+    """Figures keyed like ``reference.ALL_FIGURES`` (SI), the runs and their ``OpeningFigures``.
+
+    Tables 1 and 2 come from ``run_reference_cases``; the cases it does not run (Table 4's)
+    are run here the same way (fresh process, same CSV and steps).
+    """
+    started = time.perf_counter()
+    figures, runs = run_reference_cases(fmu, command_csv, output_interval=settings.reference_step,
+                                        stop_time=settings.stop_time)
+    log(f"  reference cases {sorted(runs)}: {time.perf_counter() - started:.1f} s")
+    for case, changes in CASES.items():
+        if case not in runs:
+            started = time.perf_counter()
+            runs[case] = simulate(fmu, str(command_csv), stop_time=settings.stop_time,
+                                  output_interval=settings.reference_step,
+                                  start_values=dict(changes), fresh_process=True)
+            log(f"  case {case}: {time.perf_counter() - started:.1f} s")
+    per_case = {case: measure_opening(runs[case]) for case in CASES}
+    figures = dict(figures)
+    figures.setdefault("duration_no_oil", per_case["no_oil"].duration)
+    figures.setdefault("duration_full_oil", per_case["full_oil"].duration)
+    return figures, runs, per_case
 
 
 def acceptance_failures(figures):
