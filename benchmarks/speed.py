@@ -340,7 +340,7 @@ def main(argv=None):
 
         if not args.no_studies:
             from study_throughput import measure, table3_cases
-            from valve_tools.studies.study import DEFAULT_CSV, STUDY_INTERVAL
+            from valve_tools.studies.execution import DEFAULT_CSV, STUDY_INTERVAL
             cases = table3_cases(args.fmu, 24)
             options = {"command_csv": str(DEFAULT_CSV), "output_interval": STUDY_INTERVAL}
             serial = measure("serial", args.fmu, cases, 0, **options)

@@ -1,4 +1,4 @@
-"""Throughput of valve_tools.studies.study: cases per second in this process and on local Dask
+"""Throughput of valve_tools.studies.execution: cases per second in this process and on local Dask
 clusters of 1 and 2 single-threaded worker processes, side by side in one run.
 
     python benchmarks/study_throughput.py --fmu valve.fmu [--cases 24] [--workers 1,2]
@@ -21,8 +21,8 @@ import os
 import sys
 import time
 
-from valve_tools.studies.study import (DEFAULT_CSV, STUDY_INTERVAL, Variation, local_cluster,
-                               one_at_a_time, run_study)
+from valve_tools.studies.cases import Variation, one_at_a_time
+from valve_tools.studies.execution import DEFAULT_CSV, STUDY_INTERVAL, local_cluster, run_study
 
 
 def table3_cases(fmu, count):

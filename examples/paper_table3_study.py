@@ -7,7 +7,7 @@ density rho_oil, the spring stiffness k and the upstream pressure p_upstream is 
 on the opening duration (and on the crack pressure and the opening rates) is tabulated
 against the baseline, with a tornado plot.
 
-What is held (``valve_tools.studies.study.CONVENTIONS``): by default k is varied with the spring
+What is held (``valve_tools.studies.cases.CONVENTIONS``): by default k is varied with the spring
 pre-compression x_c held (same hardware, so the preload and the crack pressure fall with
 k; ``--spring-hold preload`` holds k x_c instead), and the upstream pressure is reduced as
 an absolute pressure (5 -> 4.5, 3.5, 2.5 bar abs; ``--upstream-basis gauge`` reduces the
@@ -22,7 +22,7 @@ line: ``valve-study --vary x_air=-10%,-30%,-50% --vary rho_oil=-10%,-30%,-50% --
 k=-10%,-30%,-50% --vary p_upstream=-10%,-30%,-50%``.
 
 The ``__main__`` guard matters: the local cluster's workers re-import this script, and it
-must not import ``valve_model`` at its top level (see ``valve_tools.studies.study``).
+must not import ``valve_model`` at its top level (see ``valve_tools.studies.execution``).
 """
 
 import argparse
@@ -31,8 +31,9 @@ import sys
 from pathlib import Path
 
 from valve_tools.figures.reference import TABLE_3
-from valve_tools.studies.study import (DEFAULT_CSV, STUDY_INTERVAL, Reference, Variation, format_markdown,
-                               one_at_a_time, run_study, write_outputs)
+from valve_tools.reporting.study_output import format_markdown, write_outputs
+from valve_tools.studies.cases import Reference, Variation, one_at_a_time
+from valve_tools.studies.execution import DEFAULT_CSV, STUDY_INTERVAL, run_study
 
 CALIBRATION = (Path(__file__).resolve().parents[1] / "fmu_src" / "valve_model"
                / "reference_calibration.json")  # read as JSON: no valve_model import here

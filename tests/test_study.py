@@ -1,6 +1,7 @@
-"""Parameter studies (valve_tools.studies.study): cases and conventions, a study on a local Dask
-cluster of two workers that gives the same numbers as serial runs of the FMU, and a
-failing case reported while the others complete.
+"""Parameter studies (``studies.cases``, ``studies.execution``, ``reporting.study_output``,
+``cli.study``): cases and conventions, a study on a local Dask cluster of two workers
+that gives the same numbers as serial runs of the FMU, and a failing case reported while
+the others complete.
 
 The serial reference runs go through ``fmu_run.simulate(fresh_process=True)`` to the full
 stop time; the study's runs end at full stroke, in worker processes that reuse one FMU
@@ -15,9 +16,12 @@ from pathlib import Path
 
 import pytest
 
-from valve_tools.running import fmu_run
-from valve_tools.studies import study
+from valve_tools.cli import study as study_cli
 from valve_tools.figures.metrics import measure_opening
+from valve_tools.reporting import study_output
+from valve_tools.running import fmu_run
+from valve_tools.studies import cases as study
+from valve_tools.studies import execution
 
 pytest.importorskip("distributed")
 
@@ -32,9 +36,9 @@ def command_csv(tmp_path_factory):
     first columns, or the curve sampled here if it is absent): the direct runs below pass
     each case's upstream pressure, which ``fmu_run.simulate`` takes only from a CSV
     without a p_upstream column."""
-    if study.DEFAULT_CSV.is_file():
+    if execution.DEFAULT_CSV.is_file():
         path = tmp_path_factory.mktemp("command") / "reference_command_pressure.csv"
-        with open(study.DEFAULT_CSV, encoding="utf-8") as src, open(path, "w",
+        with open(execution.DEFAULT_CSV, encoding="utf-8") as src, open(path, "w",
                                                                    encoding="utf-8") as dst:
             for line in src:
                 dst.write(",".join(line.rstrip("\n").split(",")[:2]) + "\n")
@@ -91,7 +95,7 @@ def test_a_study_in_this_process_runs_the_bundled_model(valve_fmu, command_csv):
     # this process imported valve_model from fmu_src/ (conftest, metrics); the FMU's model
     # has a module name of its own build, so a serial study here still runs the FMU's copy
     import valve_model
-    result = study.run_study(valve_fmu, [], command_csv=command_csv, output_interval=STEP,
+    result = execution.run_study(valve_fmu, [], command_csv=command_csv, output_interval=STEP,
                              stop_time=STOP, scheduler="serial", progress=False)
     [baseline] = result.results
     assert baseline.status == "ok" and baseline.figures["duration"] > 0.0
@@ -107,7 +111,7 @@ def test_distributed_study_equals_serial_runs_and_reports_a_failure(valve_fmu, c
                   study.Variation("k", fractions=(-0.3,), convention="hold_preload"),
                   study.Variation("p_upstream", fractions=(-0.3,), convention="gauge")]
     cases = study.one_at_a_time(reference, variations) + [{"k": -1.0}]  # refused by the FMU
-    result = study.run_study(valve_fmu, cases, command_csv=command_csv, output_interval=STEP,
+    result = execution.run_study(valve_fmu, cases, command_csv=command_csv, output_interval=STEP,
                              stop_time=STOP, n_workers=2, progress=False)
 
     assert "2 worker processes x 1 thread" in result.settings["scheduler"]
@@ -139,7 +143,7 @@ def test_distributed_study_equals_serial_runs_and_reports_a_failure(valve_fmu, c
     assert held_xc.relative["crack_pressure"] == pytest.approx(
         (held_xc.figures["crack_pressure"] - crack) / crack)
 
-    paths = study.write_outputs(result, tmp_path, name="small")
+    paths = study_output.write_outputs(result, tmp_path, name="small")
     text = paths["markdown"].read_text(encoding="utf-8")
     assert study.CONVENTIONS["k"]["hold_x_c"] in text
     assert study.CONVENTIONS["k"]["hold_preload"] in text
@@ -161,7 +165,7 @@ def test_grid_only_study_writes_no_plot_says_why_and_removes_a_stale_one(valve_f
     stale = out / "grid-tornado.png"
     stale.write_bytes(b"a plot of an earlier study")
     proc = subprocess.run(
-        [sys.executable, "-m", "valve_tools.studies.study", "--fmu", str(valve_fmu), "--input",
+        [sys.executable, "-m", "valve_tools.cli.study", "--fmu", str(valve_fmu), "--input",
          str(command_csv), "--grid", "x_air=-10%", "--grid", "k=-10%", "--scheduler", "serial",
          "--quiet", "--out", str(out), "--name", "grid"],
         cwd=tmp_path, capture_output=True, text=True, timeout=300)
@@ -170,14 +174,14 @@ def test_grid_only_study_writes_no_plot_says_why_and_removes_a_stale_one(valve_f
     assert sorted(p.name for p in out.iterdir()) == ["grid.csv", "grid.md"]
     written = proc.stdout.strip().splitlines()[-1]
     assert written.startswith("written: ") and "grid-tornado.png" not in written.split(";")[0]
-    assert study.NO_TORNADO in written and f"removed {stale}" in written
+    assert study_output.NO_TORNADO in written and f"removed {stale}" in written
     markdown = (out / "grid.md").read_text(encoding="utf-8")
-    assert f"- {study.NO_TORNADO}" in markdown
+    assert f"- {study_output.NO_TORNADO}" in markdown
     assert markdown in proc.stdout  # the same Markdown on stdout and in the file
 
 
 def test_help_shows_single_percent_signs(capsys):
     with pytest.raises(SystemExit):
-        study.main(["--help"])
+        study_cli.main(["--help"])
     text = capsys.readouterr().out
     assert "-10% (fraction of the reference)" in text and "%%" not in text

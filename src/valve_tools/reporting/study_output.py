@@ -1,0 +1,158 @@
+"""A parameter study's outputs: a CSV, a Markdown table (``templates/study.md.j2``) and a
+tornado plot (``study_plots``) of its one-at-a-time cases.
+
+``write_outputs`` writes all three; a study with no one-at-a-time case (a grid of several
+quantities) gets no plot, and the Markdown says so (``tornado_note``).
+"""
+
+import csv
+from pathlib import Path
+
+from valve_tools.studies.cases import CONVENTIONS
+from valve_tools.reporting.study_plots import plot_tornado
+from valve_tools.studies.results import EVENT_TIMES, FIGURES, tornado_groups
+
+def _fmt(value, scale=1.0, digits=4):
+    return "-" if value is None else f"{value * scale:.{digits}f}"
+
+
+def _fmt_rel(value):
+    return "-" if value is None else f"{value * 100:+.2f} %"
+
+
+def conventions_in(result):
+    """{quantity: convention} for k and p_upstream as varied in the study."""
+    found = {}
+    for r in result.results:
+        for lv in r.case.levels:
+            if lv.convention:
+                found.setdefault(lv.name, set()).add(lv.convention)
+    return found
+
+
+def format_markdown(result, title="Parameter study", plot_note=None):
+    """The study as Markdown: settings, conventions, baseline, the table, the failures.
+
+    ``plot_note``: a line about the tornado plot (``write_outputs`` passes
+    ``tornado_note``), listed with the settings.
+    """
+    s, ref = result.settings, result.reference
+    base = result.baseline
+    lines = [f"# {title}", "",
+             f"- FMU: `{s['fmu']}` (sha256 {s['fmu_sha256'][:12]})",
+             f"- command pressure: `{s['command_csv']}` (the same history in every case); "
+             f"communication step {s['output_interval']:g} s, stop time {s['stop_time']:g} s"
+             + (", each run ends at full stroke" if s["stop_at_full_stroke"] else ""),
+             "- baseline: the FMU's standard reference (k = "
+             f"{ref.describe('k', ref.parameters['k'])}, x_c = "
+             f"{ref.describe('x_c', ref.parameters['x_c'])}, x_air = "
+             f"{ref.describe('x_air', ref.parameters['x_air'])}, rho_oil = "
+             f"{ref.describe('rho_oil', ref.parameters['rho_oil'])}, d_orifice = "
+             f"{ref.describe('d_orifice', ref.parameters['d_orifice'])}, p_upstream = "
+             f"{ref.describe('p_upstream', ref.p_upstream)} abs); one quantity or a grid "
+             "varied, everything else held at the reference"]
+    for name, conventions in conventions_in(result).items():
+        for convention in (c for c in CONVENTIONS[name] if c in conventions):
+            lines.append(f"- {CONVENTIONS[name][convention]}")
+    lines += ["- figures (valve_tools.figures.metrics): duration from leaving the seat to full stroke; "
+              "crack pressure = command pressure (gauge) at the crack instant; rate at the "
+              "end of phase 1 = velocity on arrival at x_air; phase-2 rate = mean rate "
+              "x_air -> x_stroke. Changes are relative to the baseline.",
+              f"- run: {s['scheduler']}, {s['cases']} cases in {s['wall_time']:.1f} s "
+              f"({s['cases'] / max(s['wall_time'], 1e-9):.2f} cases/s); model loaded from "
+              f"the FMU's resources in every worker"]
+    if plot_note:
+        lines.append(f"- {plot_note}")
+    lines.append("")
+    if base is not None and base.status == "ok":
+        lines += ["Baseline: " + ", ".join(
+            f"{label} {_fmt(base.figures.get(key), scale, digits)} {unit}"
+            for key, label, unit, scale, digits in FIGURES), ""]
+    head = ["case", "set"]
+    for key, label, unit, _, _ in FIGURES:
+        head += [f"{label} ({unit})", "change"]
+    head.append("status")
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in result.results:
+        row = [r.case.label, r.case.settings_text(ref)]
+        for key, _, _, scale, digits in FIGURES:
+            row += [_fmt(r.figures.get(key), scale, digits), _fmt_rel(r.relative.get(key))]
+        row.append(r.status)
+        lines.append("| " + " | ".join(row) + " |")
+    if result.failures:
+        lines += ["", "## Failed cases", "", "| case | set | error |", "|---|---|---|"]
+        for r in result.failures:
+            error = (r.error or "").replace("\n", "; ").replace("|", "/")
+            lines.append(f"| {r.case.label} | {r.case.settings_text(ref)} | {error} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(result, path):
+    """One row per case: settings (SI), figures (SI), relative changes, status, error."""
+    names = []
+    for r in result.results:
+        for name in list(r.case.start_values) + (["p_upstream"] if r.case.p_upstream else []):
+            if name not in names:
+                names.append(name)
+    units = result.reference.units
+    header = (["case", "label", "status"] + [f"{n} ({units.get(n) or '1'})" for n in names]
+              + [f"{key} (SI)" for key, *_ in FIGURES] + [f"{key} change" for key, *_ in FIGURES]
+              + [f"{t} (s)" for t in EVENT_TIMES] + ["wall_time (s)", "worker", "error"])
+    with open(path, "w", newline="", encoding="utf-8") as stream:
+        writer = csv.writer(stream)
+        writer.writerow(header)
+        for r in result.results:
+            values = dict(r.case.start_values)
+            if r.case.p_upstream is not None:
+                values["p_upstream"] = r.case.p_upstream
+            row = [r.index, r.case.label, r.status]
+            row += [repr(values.get(n, result.reference.value(n))) for n in names]
+            row += ["" if r.figures.get(k) is None else repr(r.figures[k]) for k, *_ in FIGURES]
+            row += ["" if r.relative.get(k) is None else repr(r.relative[k]) for k, *_ in FIGURES]
+            row += ["" if r.figures.get(t) is None else repr(r.figures[t]) for t in EVENT_TIMES]
+            row += ["" if r.wall_time is None else f"{r.wall_time:.3f}", r.worker or "",
+                    (r.error or "").replace("\n", "; ")]
+            writer.writerow(row)
+    return path
+
+
+
+#: Why a study without one-at-a-time cases (a grid of two or more quantities) has no plot.
+NO_TORNADO = ("no tornado plot: tornado plots are for one-at-a-time variations (--vary, "
+              "one_at_a_time), and this study has none (each case of a grid varies several "
+              "quantities at once)")
+
+
+def tornado_note(result, plot=True, name="study", figure="duration"):
+    """The line ``write_outputs`` puts in the Markdown about ``<name>-tornado.png``."""
+    if not plot:
+        return "no tornado plot: not requested (--no-plot)"
+    if not tornado_groups(result):
+        return NO_TORNADO
+    label = next(f[1] for f in FIGURES if f[0] == figure)
+    return (f"tornado plot: `{name}-tornado.png`, change of the {label} from the baseline in "
+            f"the one-at-a-time cases")
+
+
+
+def write_outputs(result, out_dir, name="study", plot=True, figure="duration", title=None):
+    """Write <name>.csv, <name>.md and <name>-tornado.png into ``out_dir``; their paths.
+
+    Without a plot (``plot=False``, or no one-at-a-time case: ``tornado_note`` says which,
+    in the Markdown too) a ``<name>-tornado.png`` left by an earlier run is removed, so the
+    folder never pairs this study's table with another study's plot.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {"csv": write_csv(result, out_dir / f"{name}.csv")}
+    md = paths["markdown"] = out_dir / f"{name}.md"
+    png = out_dir / f"{name}-tornado.png"
+    if plot and plot_tornado(result, png, figure) is not None:
+        paths["plot"] = png
+    else:
+        png.unlink(missing_ok=True)
+    note = tornado_note(result, plot, name, figure)
+    md.write_text(format_markdown(result, title or f"Parameter study: {name}", note),
+                  encoding="utf-8")
+    return paths
+

@@ -1,0 +1,241 @@
+"""Running a parameter study through the FMU: in this process, or distributed with Dask.
+
+``run_study`` takes the cases (``cases``), runs each one (``worker.run_case``) and returns
+a ``results.StudyResult``.
+
+Communication step
+------------------
+Inputs are held over each step and the poppet leaves the seat at a communication point,
+so the crack instant is resolved to one step; the motion itself is integrated inside the
+FMU at its internal step h whatever the communication step. The default for studies,
+``STUDY_INTERVAL`` = 1e-4 s, is about 8 times cheaper than validate.py's 1e-5 s (the 19
+cases of examples/paper_table3_study.py --alternatives on 2 workers: 2.0 s against
+15.7 s). Measured on those cases at both steps (calibration of f35949a): the durations
+differ by at most 4.5e-5 s (0.023 %; the duration starts at the crack instant, resolved
+to one step, so one step bounds it) and the effects relative to the baseline by at most
+0.022 percentage points; the crack pressure by up to 0.011 bar (the command pressure's
+rise over one step; 0.04 percentage points of its change); the rates by less than
+0.01 %.
+Pass ``output_interval=1e-5`` (``--step 1e-5``) to match validate.py exactly.
+
+A run ends at the first sample at full stroke (``stop_at_full_stroke``): the measured
+figures use nothing after it, so they are the same numbers as from a run to
+``stop_time`` (checked in tests/test_study.py), at a fraction of the cost. A case that has
+not reached full stroke by ``stop_time`` has status "incomplete" (figures that did not
+occur are None).
+
+Distribution
+------------
+``scheduler=None``: a ``LocalCluster`` with ``n_workers`` (default: the CPU count) worker
+processes of one thread each (the FMU runs Python code under the GIL, so threads would
+only take turns) and quieter event loops (``WORKER_CONFIG``), closed when the study ends. A string: the address of a running
+scheduler (``tcp://host:8786``); a ``distributed.Client``: used as is. ``"serial"``: in
+this process, without Dask. Cases are submitted through a bounded window with
+``as_completed`` (``max_in_flight``), so a study of tens of thousands of cases never
+holds more than a few hundred tasks on the cluster, and results are gathered as they
+come. The FMU's bytes and the input table go to every worker once (``scatter``), so
+remote workers need the packages (numpy, fmpy, distributed, this package), not the files.
+Each worker loads the FMU once (``worker``). Scripts that start a local cluster need the
+``if __name__ == "__main__":`` guard (the workers re-import the main module).
+
+A case that fails (the FMU refuses a parameter, or a worker dies) gets status "error"
+with its parameters and the message; the rest of the study completes. Progress is a line
+on stderr.
+"""
+
+import hashlib
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from valve_tools.running.fmu_run import REFERENCE_CSV, input_table
+from valve_tools.studies.cases import BASELINE, as_case, Reference
+from valve_tools.studies.results import CaseResult, StudyResult, relative_changes
+from valve_tools.studies.worker import ProvenanceError, _Job, run_case
+
+DEFAULT_CSV = REFERENCE_CSV
+STUDY_INTERVAL = 1e-4  # s, communication step of studies (see the module docstring)
+STOP_TIME = 1.0        # s, as validate.py
+
+
+class _Progress:
+    """A progress line on stderr: rewritten in place on a terminal, else every ~10 %."""
+
+    def __init__(self, total, enabled=True, stream=None):
+        self.total, self.enabled = total, enabled
+        self.stream = stream or sys.stderr
+        self.tty = getattr(self.stream, "isatty", lambda: False)()
+        self.started = self.last = time.perf_counter()
+        self.done = self.failed = 0
+        self.next_report = max(1, total // 10)
+
+    def update(self, failed):
+        self.done += 1
+        self.failed += bool(failed)
+        now = time.perf_counter()
+        due = (now - self.last > 0.5) if self.tty else (self.done >= self.next_report
+                                                        or now - self.last > 30)
+        if self.enabled and (due or self.done == self.total):
+            self.last = now
+            if not self.tty:
+                self.next_report = self.done + max(1, self.total // 10)
+            rate = self.done / max(now - self.started, 1e-9)
+            left = (self.total - self.done) / rate if rate > 0 else float("nan")
+            text = (f"valve-study: {self.done}/{self.total} cases, {self.failed} failed, "
+                    f"{rate:.2f} cases/s, about {left:.0f} s left")
+            end = "\n" if not self.tty or self.done == self.total else ""
+            self.stream.write(("\r" if self.tty else "") + text + end)
+            self.stream.flush()
+
+
+#: Dask settings of the local cluster's processes. The defaults wake each worker's event
+#: loop every 20 ms (tick) and its monitors every 100-500 ms, and each wake takes the GIL
+#: from the running case: measured here, a worker ran the cases about 20 % slower than a
+#: plain process with the defaults, and as fast with these. Set them on remote workers too.
+WORKER_CONFIG = {
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
+
+def local_cluster(n_workers=None):
+    """A LocalCluster for studies: ``n_workers`` (default: CPU count) processes x 1 thread."""
+    import dask
+    from distributed import LocalCluster
+    with dask.config.set(WORKER_CONFIG):
+        return LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1,
+                            processes=True, dashboard_address=None)
+
+
+def _start_client(scheduler, n_workers):
+    """(client, cluster, close: bool, description)."""
+    from distributed import Client
+    if scheduler is None:
+        cluster = local_cluster(n_workers)
+        n = len(cluster.workers)
+        return Client(cluster), cluster, True, f"LocalCluster, {n} worker processes x 1 thread"
+    if isinstance(scheduler, str):
+        client = Client(scheduler)
+        return client, None, True, f"scheduler {scheduler}"
+    return scheduler, None, False, f"client {getattr(scheduler, 'scheduler', scheduler)}"
+
+
+def run_study(fmu_path, cases, *, command_csv=DEFAULT_CSV, output_interval=STUDY_INTERVAL,
+              stop_time=STOP_TIME, stop_at_full_stroke=True, scheduler=None, n_workers=None,
+              max_in_flight=None, progress=True):
+    """Run ``cases`` through the FMU and measure each opening; a ``StudyResult``.
+
+    ``cases``: Case objects (``one_at_a_time``, ``grid``, ``make_case``) or dicts
+    {name: value}; the baseline is run first (added if missing). ``command_csv``: the
+    command-pressure history (columns time,p_command[,p_upstream], Pa absolute; a constant
+    p_upstream column is replaced in cases that vary it). ``output_interval``: the
+    communication step (default 1e-4 s, see the module docstring). ``scheduler``: None (a
+    LocalCluster of ``n_workers`` processes, one thread each, closed afterwards), an
+    address, a ``distributed.Client``, or "serial" (this process). ``max_in_flight``: tasks
+    on the cluster at a time (default 4 per worker thread, at least 8).
+
+    Raises ProvenanceError if a worker would not run the FMU's bundled model, and
+    ValueError for an unusable command CSV. Failing cases do not raise: see ``failures``.
+    """
+    fmu_path = Path(fmu_path).resolve()
+    reference = Reference(fmu_path)
+    cases = [as_case(reference, c) for c in cases]
+    if not any(c.is_baseline for c in cases):
+        cases.insert(0, BASELINE)
+    command_csv = Path(command_csv)
+    if not command_csv.is_file():
+        raise ValueError(f"{command_csv} does not exist (the reference command-pressure CSV "
+                         f"is written by valve-calibrate); pass command_csv / --input")
+    with open(command_csv, encoding="utf-8") as stream:
+        columns = [c.strip() for c in stream.readline().split(",")]
+    table = input_table(str(command_csv), None if "p_upstream" in columns else
+                        reference.p_upstream, stop_time, output_interval)
+    if ("p_upstream" in columns and any(c.p_upstream is not None for c in cases)
+            and np.ptp(table["p_upstream"]) > 0.0):
+        # a constant column (the reference CSV's 5 bar) is simply replaced by the case's value
+        raise ValueError(f"{command_csv} has a time-varying p_upstream column, and cases "
+                         f"vary p_upstream")
+    data = fmu_path.read_bytes()
+    digest = hashlib.sha256(data).hexdigest()
+    serial = isinstance(scheduler, str) and scheduler == "serial"
+    job = _Job(digest=digest, fmu_path=str(fmu_path), fmu_bytes=None if serial else data,
+               table=table, stop_time=float(stop_time), output_interval=float(output_interval),
+               stop_at_full_stroke=bool(stop_at_full_stroke), defaults=dict(reference.parameters))
+    bar = _Progress(len(cases), enabled=progress)
+    records = [None] * len(cases)
+    started = time.perf_counter()
+    if serial:
+        description = f"serial, in process {os.getpid()}"
+        for index, case in enumerate(cases):
+            records[index] = run_case(job, index, case)
+            bar.update(records[index]["status"] == "error")
+    else:
+        client, cluster, close, description = _start_client(scheduler, n_workers)
+        try:
+            started = time.perf_counter()  # the study, not the cluster's start
+            records = _run_distributed(client, job, cases, bar, max_in_flight)
+        finally:
+            if close:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+    wall = time.perf_counter() - started
+    base_record = records[next(i for i, c in enumerate(cases) if c.is_baseline)]
+    results = []
+    for case, rec in zip(cases, records):
+        figures = rec.get("figures") or {}
+        results.append(CaseResult(
+            index=rec["index"], case=case, status=rec["status"], figures=figures,
+            relative=relative_changes(figures, base_record.get("figures")) if figures else {},
+            error=rec.get("error"), messages=rec.get("messages", []),
+            wall_time=rec.get("wall_time"), worker=rec.get("worker"),
+            model_origin=rec.get("model_origin")))
+    settings = {"fmu": str(fmu_path), "fmu_sha256": digest, "command_csv": str(command_csv),
+                "output_interval": float(output_interval), "stop_time": float(stop_time),
+                "stop_at_full_stroke": bool(stop_at_full_stroke), "scheduler": description,
+                "wall_time": wall, "cases": len(cases),
+                "workers": sorted({r.worker for r in results if r.worker})}
+    return StudyResult(results=results, reference=reference, settings=settings)
+
+
+def _run_distributed(client, job, cases, bar, max_in_flight):
+    from distributed import as_completed
+    threads = sum(client.nthreads().values()) or 1
+    window = max_in_flight or max(8, 4 * threads)
+    [job_future] = client.scatter([job], broadcast=True, hash=False)
+    records = [None] * len(cases)
+    pending = {}  # future -> case index: at most ``window`` at a time
+    todo = iter(enumerate(cases))
+    completed = as_completed()
+
+    def submit():
+        item = next(todo, None)
+        if item is not None:
+            future = client.submit(run_case, job_future, *item, pure=False)
+            pending[future] = item[0]
+            completed.add(future)
+
+    try:
+        for _ in range(window):
+            submit()
+        for future in completed:
+            index = pending.pop(future)
+            try:
+                record = future.result()
+            except ProvenanceError:
+                raise
+            except Exception as exc:  # e.g. the worker died (KilledWorker)
+                record = {"index": index, "status": "error", "messages": [],
+                          "error": f"{type(exc).__name__}: {exc}"}
+            records[index] = record
+            bar.update(record["status"] == "error")
+            submit()
+    finally:
+        for future in list(pending):  # only after an error: cancel what is still queued
+            future.cancel()
+    return records
+
