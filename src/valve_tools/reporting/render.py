@@ -36,6 +36,16 @@ def scale(value, factor):
     return None if value is None else value * factor
 
 
+def fixed(value, factor=1.0, digits=4):
+    """``value`` times ``factor`` with ``digits`` decimals, or "-" for None."""
+    return "-" if value is None else f"{value * factor:.{digits}f}"
+
+
+def percent(fraction):
+    """A fraction as a signed percentage with two decimals ("+5.00 %"), or "-" for None."""
+    return "-" if fraction is None else f"{fraction * 100:+.2f} %"
+
+
 def sci(value, digits=2):
     """``value`` in exponent notation with ``digits`` decimals, or "-" for None."""
     return "-" if value is None else f"{value:.{digits}e}"
@@ -83,7 +93,7 @@ ENVIRONMENT = Environment(loader=PackageLoader("valve_tools.reporting", "templat
                           autoescape=False, undefined=StrictUndefined, trim_blocks=True,
                           lstrip_blocks=True, keep_trailing_newline=True,
                           extensions=["jinja2.ext.do"])
-ENVIRONMENT.filters.update(num=num, sci=sci, scale=scale, oneline=oneline, items=items, inline=inline,
+ENVIRONMENT.filters.update(num=num, sci=sci, scale=scale, fixed=fixed, percent=percent, oneline=oneline, items=items, inline=inline,
                            attr=attr, prefix=prefix, alignment=alignment)
 ENVIRONMENT.globals.update(numeric_columns=numeric_columns, BLOCK_START=BLOCK_START,
                            BLOCK_END=BLOCK_END)

@@ -8,16 +8,10 @@ quantities) gets no plot, and the Markdown says so (``tornado_note``).
 import csv
 from pathlib import Path
 
-from valve_tools.studies.cases import CONVENTIONS
+from valve_tools.reporting.render import render_markdown
 from valve_tools.reporting.study_plots import plot_tornado
+from valve_tools.studies.cases import CONVENTIONS
 from valve_tools.studies.results import EVENT_TIMES, FIGURES, tornado_groups
-
-def _fmt(value, scale=1.0, digits=4):
-    return "-" if value is None else f"{value * scale:.{digits}f}"
-
-
-def _fmt_rel(value):
-    return "-" if value is None else f"{value * 100:+.2f} %"
 
 
 def conventions_in(result):
@@ -31,60 +25,16 @@ def conventions_in(result):
 
 
 def format_markdown(result, title="Parameter study", plot_note=None):
-    """The study as Markdown: settings, conventions, baseline, the table, the failures.
+    """The study as Markdown (``templates/study.md.j2``): settings, conventions, baseline,
+    the table, the failures.
 
     ``plot_note``: a line about the tornado plot (``write_outputs`` passes
     ``tornado_note``), listed with the settings.
     """
-    s, ref = result.settings, result.reference
-    base = result.baseline
-    lines = [f"# {title}", "",
-             f"- FMU: `{s['fmu']}` (sha256 {s['fmu_sha256'][:12]})",
-             f"- command pressure: `{s['command_csv']}` (the same history in every case); "
-             f"communication step {s['output_interval']:g} s, stop time {s['stop_time']:g} s"
-             + (", each run ends at full stroke" if s["stop_at_full_stroke"] else ""),
-             "- baseline: the FMU's standard reference (k = "
-             f"{ref.describe('k', ref.parameters['k'])}, x_c = "
-             f"{ref.describe('x_c', ref.parameters['x_c'])}, x_air = "
-             f"{ref.describe('x_air', ref.parameters['x_air'])}, rho_oil = "
-             f"{ref.describe('rho_oil', ref.parameters['rho_oil'])}, d_orifice = "
-             f"{ref.describe('d_orifice', ref.parameters['d_orifice'])}, p_upstream = "
-             f"{ref.describe('p_upstream', ref.p_upstream)} abs); one quantity or a grid "
-             "varied, everything else held at the reference"]
-    for name, conventions in conventions_in(result).items():
-        for convention in (c for c in CONVENTIONS[name] if c in conventions):
-            lines.append(f"- {CONVENTIONS[name][convention]}")
-    lines += ["- figures (valve_tools.figures.metrics): duration from leaving the seat to full stroke; "
-              "crack pressure = command pressure (gauge) at the crack instant; rate at the "
-              "end of phase 1 = velocity on arrival at x_air; phase-2 rate = mean rate "
-              "x_air -> x_stroke. Changes are relative to the baseline.",
-              f"- run: {s['scheduler']}, {s['cases']} cases in {s['wall_time']:.1f} s "
-              f"({s['cases'] / max(s['wall_time'], 1e-9):.2f} cases/s); model loaded from "
-              f"the FMU's resources in every worker"]
-    if plot_note:
-        lines.append(f"- {plot_note}")
-    lines.append("")
-    if base is not None and base.status == "ok":
-        lines += ["Baseline: " + ", ".join(
-            f"{label} {_fmt(base.figures.get(key), scale, digits)} {unit}"
-            for key, label, unit, scale, digits in FIGURES), ""]
-    head = ["case", "set"]
-    for key, label, unit, _, _ in FIGURES:
-        head += [f"{label} ({unit})", "change"]
-    head.append("status")
-    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for r in result.results:
-        row = [r.case.label, r.case.settings_text(ref)]
-        for key, _, _, scale, digits in FIGURES:
-            row += [_fmt(r.figures.get(key), scale, digits), _fmt_rel(r.relative.get(key))]
-        row.append(r.status)
-        lines.append("| " + " | ".join(row) + " |")
-    if result.failures:
-        lines += ["", "## Failed cases", "", "| case | set | error |", "|---|---|---|"]
-        for r in result.failures:
-            error = (r.error or "").replace("\n", "; ").replace("|", "/")
-            lines.append(f"| {r.case.label} | {r.case.settings_text(ref)} | {error} |")
-    return "\n".join(lines) + "\n"
+    return render_markdown("study.md.j2", {
+        "title": title, "plot_note": plot_note, "result": result, "s": result.settings,
+        "ref": result.reference, "base": result.baseline, "conventions": conventions_in(result),
+        "CONVENTIONS": CONVENTIONS, "FIGURES": FIGURES})
 
 
 def write_csv(result, path):
@@ -116,7 +66,6 @@ def write_csv(result, path):
     return path
 
 
-
 #: Why a study without one-at-a-time cases (a grid of two or more quantities) has no plot.
 NO_TORNADO = ("no tornado plot: tornado plots are for one-at-a-time variations (--vary, "
               "one_at_a_time), and this study has none (each case of a grid varies several "
@@ -132,7 +81,6 @@ def tornado_note(result, plot=True, name="study", figure="duration"):
     label = next(f[1] for f in FIGURES if f[0] == figure)
     return (f"tornado plot: `{name}-tornado.png`, change of the {label} from the baseline in "
             f"the one-at-a-time cases")
-
 
 
 def write_outputs(result, out_dir, name="study", plot=True, figure="duration", title=None):
