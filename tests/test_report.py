@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from valve_tools.cli import report as report_cli
 from valve_tools.reporting import report
 from valve_tools.studies import provenance
 from valve_tools.running.fmu_run import simulate
@@ -26,7 +27,7 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 @pytest.fixture(scope="module")
 def quick_report(valve_fmu, tmp_path_factory):
     folder = tmp_path_factory.mktemp("report") / "report"
-    assert report.main(["--fmu", str(valve_fmu), "--output", str(folder), "--quick"]) == 0
+    assert report_cli.main(["--fmu", str(valve_fmu), "--output", str(folder), "--quick"]) == 0
     return folder
 
 

@@ -1,5 +1,9 @@
 """The console commands: argument parsing, console output and exit codes.
 
-``study`` (``valve-study``). The top layer: may import every other layer of
-``valve_tools``; nothing imports it.
+``table1`` (``valve-table1``), ``report`` (``valve-report``), ``study`` (``valve-study``).
+Commands whose module also does the work keep their main there: ``valve-build``
+(``packaging.build``), ``valve-calibrate`` (``calibration.calibrate``), ``valve-step-study``
+(``studies.step_accuracy``).
+
+The top layer: may import every other layer of ``valve_tools``; nothing imports it.
 """

@@ -16,7 +16,9 @@ from valve_tools.studies.worker import ProvenanceError
 
 def main(argv=None):
     parser = argparse.ArgumentParser(
-        prog="valve-study", description=__doc__.split("\n\n")[0],
+        prog="valve-study",
+        description="Parameter studies of the valve FMU, one case per FMU run, distributed "
+                    "with Dask.",
         # argparse %-formats help strings and the usage, not the description or the epilog
         epilog="Levels: -10% (fraction of the reference), 0.002 (SI), 2mm or 4.5bar (display "
                "unit). Example: valve-study --vary x_air=-10%,-30%,-50% --vary "

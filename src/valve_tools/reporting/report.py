@@ -21,7 +21,6 @@ order, draws the figures and renders the documents.
 for the published cases, and a shorter step study (h down to 9.8e-7 s instead of 1.2e-7 s).
 """
 
-import argparse
 import json
 import re
 import sys
@@ -192,30 +191,3 @@ def document_context(ctx):
         "table3_rows": tables.table3_rows, "step_rows": tables.step_rows,
         "parameter_rows": tables.parameter_rows,
     }
-
-
-# --- command line ---------------------------------------------------------------------
-def main(argv=None):
-    parser = argparse.ArgumentParser(
-        description="Write the validation report (Markdown, HTML, PNG plots) of the valve "
-                    "FMU against the paper's Tables 1, 2, 4 and Figs. 6-9.")
-    parser.add_argument("--fmu", default="valve.fmu", help="FMU to run (default ./valve.fmu)")
-    parser.add_argument("--output", default="report", help="report folder (default ./report)")
-    parser.add_argument("--input", default=None,
-                        help="command-pressure CSV (columns time,p_command; Pa absolute); "
-                             f"default {DEFAULT_CSV}")
-    parser.add_argument("--quick", action="store_true",
-                        help="coarse, faster variant (communication step 1e-4 s, shorter step "
-                             "study), used by the tests")
-    args = parser.parse_args(argv)
-    if not Path(args.fmu).is_file():
-        parser.error(f"{args.fmu} does not exist: build it first with `python build_fmu.py`")
-    if args.input is not None and not Path(args.input).is_file():
-        parser.error(f"{args.input} does not exist")
-    build_report(args.fmu, args.output, args.input, quick=args.quick)
-    print(Path(args.output) / "report.md")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

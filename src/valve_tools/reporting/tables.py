@@ -7,12 +7,52 @@ rows out (``render``); ``valve-table1`` prints them as a fixed-width table.
 
 from valve_tools.figures.reference import ALL_FIGURES, TABLE_1, TABLE_2, TABLE_3, TABLE_3_ROWS, TABLE_4
 from valve_tools.studies.table3 import TABLE3_READINGS
-from valve_tools.studies.validate import comparison_rows
 
 TABLES = {"Table 1": TABLE_1, "Table 2": TABLE_2, "Table 4": TABLE_4}
 #: Header of the report's Tables 1, 2 and 4 (``report_rows``).
 TABLE_HEADER = ("figure", "paper exp.", "paper sim.", "this FMU", "diff. to paper sim.",
                 "rel. to paper sim.", "rel. to paper exp.")
+#: Header of ``comparison_rows`` as ``valve-table1`` prints it (``console_table``).
+CONSOLE_HEADER = ("figure", "paper exp.", "paper sim.", "this FMU", "diff.", "rel. diff.")
+#: Display scale from SI, decimals and display unit of each published figure's unit.
+DISPLAY = {"Pa": (1e-5, 3, "bar"), "s": (1.0, 4, "s"), "m/s": (1.0, 3, "m/s")}
+
+
+def fixed(value, scale, digits):
+    """``value`` times ``scale`` with ``digits`` decimals, or "-" for None."""
+    return "-" if value is None else f"{value * scale:.{digits}f}"
+
+
+def comparison_rows(figures, keys):
+    """(label, paper experiment, paper simulation, ours, difference, relative) rows.
+
+    ``figures``: measured figures keyed like ``reference.ALL_FIGURES`` (SI); ``keys``: which.
+    Pressures in bar gauge, durations in s, rates in m/s; ours and the difference with one
+    decimal more than the paper prints.
+    """
+    rows = []
+    for key in keys:
+        ref = ALL_FIGURES[key]
+        ours = figures.get(key)
+        scale, digits, unit = DISPLAY[ref.unit]
+        diff = None if ours is None else ours - ref.simulation
+        rel = None if diff is None else 100.0 * diff / ref.simulation
+        rows.append((f"{ref.label} ({unit})", fixed(ref.experiment, scale, digits),
+                     fixed(ref.simulation, scale, digits), fixed(ours, scale, digits + 1),
+                     fixed(diff, scale, digits + 1), "-" if rel is None else f"{rel:+.2f} %"))
+    return rows
+
+
+def console_table(title, rows, header=CONSOLE_HEADER):
+    """A fixed-width text table under ``title``: the first column left-aligned, the rest
+    right-aligned."""
+    widths = [max(len(str(r[i])) for r in list(rows) + [header]) for i in range(len(header))]
+
+    def line(cells):
+        return "  ".join(str(c).rjust(w) if i else str(c).ljust(w)
+                         for i, (c, w) in enumerate(zip(cells, widths)))
+    return "\n".join([title, line(header), line(["-" * w for w in widths])]
+                     + [line(r) for r in rows])
 
 
 def report_rows(figures, table):

@@ -1,23 +1,23 @@
-"""Reproduce the paper's Table 1 (and Table 2) through the built FMU.
+"""The paper's Table 1 (and Table 2) through the built FMU, and the acceptance criteria.
 
-``valve-table1`` runs ``valve.fmu`` through fmpy, in a fresh process so that the FMU uses
-the model bundled in its ``resources/``, for the 4 mm and 2 mm orifices under the
-reference command-pressure history (``examples/reference_command_pressure.csv``), measures
-each opening (definitions in ``valve_tools.figures.metrics``) and prints the figures beside the
-paper's simulation and experiment.
+``run_reference_cases`` runs ``valve.fmu`` through fmpy, in a fresh process so that the FMU
+uses the model bundled in its ``resources/``, for the 4 mm and 2 mm orifices under the
+reference command-pressure history (``examples/reference_command_pressure.csv``) and
+measures each opening (definitions in ``valve_tools.figures.metrics``);
+``acceptance_failures`` checks Table 1 against the criteria. ``valve-table1``
+(``cli.table1``) prints the figures beside the paper's simulation and experiment.
 
 ``run_cases`` runs every published case (Table 4's too) the same way for the report, with
 the report's ``Settings`` (``FULL``, or ``QUICK`` for the tests).
 """
 
-import argparse
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from valve_tools.running.fmu_run import REFERENCE_CSV, simulate
-from valve_tools.figures.metrics import RATE_DELAY, measure_opening
+from valve_tools.figures.metrics import measure_opening
 from valve_tools.figures.reference import ALL_FIGURES, CASES
 
 REPO = Path(__file__).resolve().parents[3]
@@ -132,74 +132,6 @@ def acceptance_failures(figures):
     return failures
 
 
-def _fmt(value, scale, digits):
-    return "-" if value is None else f"{value * scale:.{digits}f}"
-
-
-def comparison_rows(figures, keys):
-    """(label, paper experiment, paper simulation, ours, difference, relative) rows."""
-    rows = []
-    for key in keys:
-        ref = ALL_FIGURES[key]
-        ours = figures.get(key)
-        scale, digits, unit = {"Pa": (1e-5, 3, "bar"), "s": (1.0, 4, "s"),
-                               "m/s": (1.0, 3, "m/s")}[ref.unit]
-        diff = None if ours is None else ours - ref.simulation
-        rel = None if diff is None else 100.0 * diff / ref.simulation
-        rows.append((f"{ref.label} ({unit})", _fmt(ref.experiment, scale, digits),
-                     _fmt(ref.simulation, scale, digits), _fmt(ours, scale, digits + 1),
-                     _fmt(diff, scale, digits + 1), "-" if rel is None else f"{rel:+.2f} %"))
-    return rows
-
-
-def format_table(title, rows):
-    header = ("figure", "paper exp.", "paper sim.", "this FMU", "diff.", "rel. diff.")
-    widths = [max(len(str(r[i])) for r in rows + [header]) for i in range(len(header))]
-    line = lambda r: "  ".join(str(c).rjust(w) if i else str(c).ljust(w)  # noqa: E731
-                               for i, (c, w) in enumerate(zip(r, widths)))
-    return "\n".join([title, line(header), line(["-" * w for w in widths])]
-                     + [line(r) for r in rows])
-
-
 TABLE_1_KEYS = ("crack_pressure_4mm", "crack_pressure_2mm", "duration_4mm", "duration_2mm")
 TABLE_2_KEYS = ("rate_end_phase1_4mm", "rate_end_phase1_2mm", "rate_phase2_4mm",
                 "rate_phase2_2mm")
-
-
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--fmu", default="valve.fmu", help="FMU to run (default ./valve.fmu)")
-    parser.add_argument("--input", default=str(DEFAULT_CSV),
-                        help="command-pressure CSV (columns time,p_command; Pa absolute)")
-    parser.add_argument("--output-interval", type=float, default=REFERENCE_INTERVAL,
-                        help="communication step, s (default %(default)g)")
-    args = parser.parse_args(argv)
-    if not Path(args.fmu).is_file():
-        parser.error(f"{args.fmu} does not exist: build it first with `python build_fmu.py`")
-    figures, runs = run_reference_cases(args.fmu, args.input, args.output_interval)
-    origins = runs["4mm"].extra.get("modules", {})
-    print(f"FMU: {Path(args.fmu).resolve()}  (model loaded from "
-          f"{origins.get('valve_model', 'unknown')})")
-    print(f"command pressure: {args.input}; communication step {args.output_interval:g} s\n")
-    print(format_table("Table 1: crack pressure (gauge) and opening duration",
-                       comparison_rows(figures, TABLE_1_KEYS)))
-    print()
-    print(format_table(f"Table 2: opening rates (phase 2: the velocity {RATE_DELAY * 1e3:g} ms "
-                       f"after the switch, as the calibration reads it)",
-                       comparison_rows(figures, TABLE_2_KEYS)))
-    means = ", ".join(f"{_fmt(figures[f'rate_phase2_mean_{c}'], 1.0, 4)} m/s ({c})"
-                      for c in ORIFICES)
-    print(f"mean phase-2 rates, x_air -> x_stroke: {means} (docs/calibration.md: why Table 2's "
-          f"are not means)")
-    failures = acceptance_failures(figures)
-    print()
-    if failures:
-        print("Table 1 NOT reproduced:\n  " + "\n  ".join(failures))
-        return 1
-    print(f"Table 1 reproduced: durations within {DURATION_REL_TOLERANCE:.1%} of the paper's "
-          f"simulation, crack pressure within {CRACK_ABS_TOLERANCE * 1e-5:g} bar.")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,58 @@
+"""``valve-table1``: the paper's Table 1 (and Table 2) through the built FMU, on the console.
+
+Runs ``studies.validate.run_reference_cases`` and prints the figures beside the paper's
+simulation and experiment (``reporting.tables``); exit code 1 if Table 1 misses the
+acceptance criteria (``validate.acceptance_failures``).
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+from valve_tools.figures.metrics import RATE_DELAY
+from valve_tools.reporting.tables import comparison_rows, console_table, fixed
+from valve_tools.studies.validate import (CRACK_ABS_TOLERANCE, DEFAULT_CSV, DURATION_REL_TOLERANCE,
+                                          ORIFICES, REFERENCE_INTERVAL, TABLE_1_KEYS,
+                                          TABLE_2_KEYS, acceptance_failures,
+                                          run_reference_cases)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(
+        prog="valve-table1",
+        description="Reproduce the paper's Table 1 (and Table 2) through the built FMU.")
+    parser.add_argument("--fmu", default="valve.fmu", help="FMU to run (default ./valve.fmu)")
+    parser.add_argument("--input", default=str(DEFAULT_CSV),
+                        help="command-pressure CSV (columns time,p_command; Pa absolute)")
+    parser.add_argument("--output-interval", type=float, default=REFERENCE_INTERVAL,
+                        help="communication step, s (default %(default)g)")
+    args = parser.parse_args(argv)
+    if not Path(args.fmu).is_file():
+        parser.error(f"{args.fmu} does not exist: build it first with `python build_fmu.py`")
+    figures, runs = run_reference_cases(args.fmu, args.input, args.output_interval)
+    origins = runs["4mm"].extra.get("modules", {})
+    print(f"FMU: {Path(args.fmu).resolve()}  (model loaded from "
+          f"{origins.get('valve_model', 'unknown')})")
+    print(f"command pressure: {args.input}; communication step {args.output_interval:g} s\n")
+    print(console_table("Table 1: crack pressure (gauge) and opening duration",
+                        comparison_rows(figures, TABLE_1_KEYS)))
+    print()
+    print(console_table(f"Table 2: opening rates (phase 2: the velocity {RATE_DELAY * 1e3:g} ms "
+                        f"after the switch, as the calibration reads it)",
+                        comparison_rows(figures, TABLE_2_KEYS)))
+    means = ", ".join(f"{fixed(figures[f'rate_phase2_mean_{c}'], 1.0, 4)} m/s ({c})"
+                      for c in ORIFICES)
+    print(f"mean phase-2 rates, x_air -> x_stroke: {means} (docs/calibration.md: why Table 2's "
+          f"are not means)")
+    failures = acceptance_failures(figures)
+    print()
+    if failures:
+        print("Table 1 NOT reproduced:\n  " + "\n  ".join(failures))
+        return 1
+    print(f"Table 1 reproduced: durations within {DURATION_REL_TOLERANCE:.1%} of the paper's "
+          f"simulation, crack pressure within {CRACK_ABS_TOLERANCE * 1e-5:g} bar.")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
