@@ -2,12 +2,21 @@
 
 ::
 
+    cli           the console commands (valve-table1, valve-report, valve-study)
     reporting     documents and plots (Markdown, HTML, PNG) of what the layers below compute
-    studies       Table 1 validation, the step study, parameter studies (Dask)
-    calibration   recovering the paper's unknowns (valve-calibrate)
+    calibration | studies
+                  recovering the paper's unknowns (valve-calibrate) | validation, the step
+                  studies, Table 3, parameter studies (Dask); neither imports the other
     packaging     building valve.fmu: bundle, native front, model description, documentation
     running       running a built FMU through fmpy (fresh process, provenance), the plain model
-    figures       what a figure is (metrics) and what the paper publishes (reference)
+    figures       what a figure is (metrics, estimates) and what the paper publishes (reference)
 
 The physics is in ``valve_model`` (``fmu_src/valve_model``), below all of them.
+``LAYERS`` states the same order as data; ``tests/test_layers.py`` reads every import of
+every module (those inside functions too) and fails on one against it.
 """
+
+#: The subpackages from the bottom up; subpackages in one tuple are siblings of one layer,
+#: which may not import each other.
+LAYERS = (("figures",), ("running",), ("packaging",), ("calibration", "studies"),
+          ("reporting",), ("cli",))

@@ -1,5 +1,13 @@
-"""Studies through the FMU: Table 1 validation (``validate``), the internal step's accuracy
-study (``step_accuracy``) and parameter studies distributed with Dask (``study``).
+"""Computing through the FMU, returning plain data (dicts, dataclasses, arrays; SI units).
 
-May import ``valve_tools.running``, ``valve_tools.packaging`` and ``valve_tools.figures``.
+- validation: Table 1 and 2 (``validate``, with the report's ``Settings``), the report's
+  step-size study (``step_size``, orders from ``convergence``), Table 3 (``table3``), what
+  ran (``provenance``) and the numbers the report's text states (``findings``);
+- the internal step's accuracy study (``step_accuracy``, ``valve-step-study``);
+- parameter studies: the cases (``cases``), one case in a process (``worker``), serial or
+  Dask execution (``execution``), the results (``results``).
+
+No module here builds document text: ``valve_tools.reporting`` renders the data.
+May import ``valve_tools.packaging``, ``valve_tools.running`` and ``valve_tools.figures``;
+not ``valve_tools.calibration`` (a sibling).
 """
