@@ -28,28 +28,34 @@ Distribution
 ------------
 ``scheduler=None``: a ``LocalCluster`` with ``n_workers`` (default: the CPU count) worker
 processes of one thread each (the FMU runs Python code under the GIL, so threads would
-only take turns) and quieter event loops (``WORKER_CONFIG``), closed when the study ends. A string: the address of a running
-scheduler (``tcp://host:8786``); a ``distributed.Client``: used as is. ``"serial"``: in
-this process, without Dask. Cases are submitted through a bounded window with
-``as_completed`` (``max_in_flight``), so a study of tens of thousands of cases never
-holds more than a few hundred tasks on the cluster, and results are gathered as they
-come. The FMU's bytes and the input table go to every worker once (``scatter``), so
-remote workers need the packages (numpy, fmpy, distributed, this package), not the files.
-Each worker loads the FMU once (``worker``). Scripts that start a local cluster need the
-``if __name__ == "__main__":`` guard (the workers re-import the main module).
+only take turns) and quieter event loops (``WORKER_CONFIG``), closed when the study ends.
+A string: the address of a running scheduler (``tcp://host:8786``); a
+``distributed.Client``: used as is. ``"serial"``: in this process, without Dask. The cases
+are submitted at once (``client.map``); the scheduler sends a worker only what it can start
+(Dask's queuing of root tasks) and Dask's progress bar (``distributed.progress``) follows
+them; results are gathered with ``as_completed``. The FMU's bytes and the input table go
+to every worker once (``scatter``), so remote workers need the packages (numpy, fmpy,
+distributed, this package), not the files. Each worker loads the FMU once (``worker``).
+Scripts that start a local cluster need the ``if __name__ == "__main__":`` guard (the
+workers re-import the main module).
 
 A case that fails (the FMU refuses a parameter, or a worker dies) gets status "error"
-with its parameters and the message; the rest of the study completes. Progress is a line
-on stderr.
+with its parameters and the message; the rest of the study completes. Progress is a bar on
+stderr: tqdm's in this process, Dask's for a cluster.
 """
 
+import asyncio
 import hashlib
+import logging
 import os
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
+
+from tqdm import tqdm
 
 from valve_tools.running.fmu_run import REFERENCE_CSV, input_table
 from valve_tools.studies.cases import BASELINE, as_case, Reference
@@ -59,36 +65,6 @@ from valve_tools.studies.worker import ProvenanceError, _Job, run_case
 DEFAULT_CSV = REFERENCE_CSV
 STUDY_INTERVAL = 1e-4  # s, communication step of studies (see the module docstring)
 STOP_TIME = 1.0        # s, as validate.py
-
-
-class _Progress:
-    """A progress line on stderr: rewritten in place on a terminal, else every ~10 %."""
-
-    def __init__(self, total, enabled=True, stream=None):
-        self.total, self.enabled = total, enabled
-        self.stream = stream or sys.stderr
-        self.tty = getattr(self.stream, "isatty", lambda: False)()
-        self.started = self.last = time.perf_counter()
-        self.done = self.failed = 0
-        self.next_report = max(1, total // 10)
-
-    def update(self, failed):
-        self.done += 1
-        self.failed += bool(failed)
-        now = time.perf_counter()
-        due = (now - self.last > 0.5) if self.tty else (self.done >= self.next_report
-                                                        or now - self.last > 30)
-        if self.enabled and (due or self.done == self.total):
-            self.last = now
-            if not self.tty:
-                self.next_report = self.done + max(1, self.total // 10)
-            rate = self.done / max(now - self.started, 1e-9)
-            left = (self.total - self.done) / rate if rate > 0 else float("nan")
-            text = (f"valve-study: {self.done}/{self.total} cases, {self.failed} failed, "
-                    f"{rate:.2f} cases/s, about {left:.0f} s left")
-            end = "\n" if not self.tty or self.done == self.total else ""
-            self.stream.write(("\r" if self.tty else "") + text + end)
-            self.stream.flush()
 
 
 #: Dask settings of the local cluster's processes. The defaults wake each worker's event
@@ -124,28 +100,29 @@ def _start_client(scheduler, n_workers):
     return scheduler, None, False, f"client {getattr(scheduler, 'scheduler', scheduler)}"
 
 
-def run_study(fmu_path, cases, *, command_csv=DEFAULT_CSV, output_interval=STUDY_INTERVAL,
-              stop_time=STOP_TIME, stop_at_full_stroke=True, scheduler=None, n_workers=None,
-              max_in_flight=None, progress=True):
-    """Run ``cases`` through the FMU and measure each opening; a ``StudyResult``.
+class _CancelledFeed(logging.Filter):
+    """Drops the scheduler's log of a progress feed cancelled by the cluster's closing."""
 
-    ``cases``: Case objects (``one_at_a_time``, ``grid``, ``make_case``) or dicts
-    {name: value}; the baseline is run first (added if missing). ``command_csv``: the
-    command-pressure history (columns time,p_command[,p_upstream], Pa absolute; a constant
-    p_upstream column is replaced in cases that vary it). ``output_interval``: the
-    communication step (default 1e-4 s, see the module docstring). ``scheduler``: None (a
-    LocalCluster of ``n_workers`` processes, one thread each, closed afterwards), an
-    address, a ``distributed.Client``, or "serial" (this process). ``max_in_flight``: tasks
-    on the cluster at a time (default 4 per worker thread, at least 8).
+    def filter(self, record):
+        return not (record.exc_info and isinstance(record.exc_info[1], asyncio.CancelledError))
 
-    Raises ProvenanceError if a worker would not run the FMU's bundled model, and
-    ValueError for an unusable command CSV. Failing cases do not raise: see ``failures``.
-    """
-    fmu_path = Path(fmu_path).resolve()
-    reference = Reference(fmu_path)
-    cases = [as_case(reference, c) for c in cases]
-    if not any(c.is_baseline for c in cases):
-        cases.insert(0, BASELINE)
+
+@contextmanager
+def _feed_cancellation_unlogged():
+    """While the study's own cluster closes: Dask's progress bar leaves its feed on the
+    scheduler asleep until its next update, and closing the scheduler cancels it, which
+    Dask logs as an error with a traceback (dask/distributed#8382). Nothing is lost."""
+    log = logging.getLogger("distributed.scheduler")
+    quiet = _CancelledFeed()
+    log.addFilter(quiet)
+    try:
+        yield
+    finally:
+        log.removeFilter(quiet)
+
+
+def _input_table(reference, command_csv, cases, stop_time, output_interval):
+    """The input table of every case (time, p_command, p_upstream; s, Pa absolute)."""
     command_csv = Path(command_csv)
     if not command_csv.is_file():
         raise ValueError(f"{command_csv} does not exist (the reference command-pressure CSV "
@@ -159,31 +136,11 @@ def run_study(fmu_path, cases, *, command_csv=DEFAULT_CSV, output_interval=STUDY
         # a constant column (the reference CSV's 5 bar) is simply replaced by the case's value
         raise ValueError(f"{command_csv} has a time-varying p_upstream column, and cases "
                          f"vary p_upstream")
-    data = fmu_path.read_bytes()
-    digest = hashlib.sha256(data).hexdigest()
-    serial = isinstance(scheduler, str) and scheduler == "serial"
-    job = _Job(digest=digest, fmu_path=str(fmu_path), fmu_bytes=None if serial else data,
-               table=table, stop_time=float(stop_time), output_interval=float(output_interval),
-               stop_at_full_stroke=bool(stop_at_full_stroke), defaults=dict(reference.parameters))
-    bar = _Progress(len(cases), enabled=progress)
-    records = [None] * len(cases)
-    started = time.perf_counter()
-    if serial:
-        description = f"serial, in process {os.getpid()}"
-        for index, case in enumerate(cases):
-            records[index] = run_case(job, index, case)
-            bar.update(records[index]["status"] == "error")
-    else:
-        client, cluster, close, description = _start_client(scheduler, n_workers)
-        try:
-            started = time.perf_counter()  # the study, not the cluster's start
-            records = _run_distributed(client, job, cases, bar, max_in_flight)
-        finally:
-            if close:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
-    wall = time.perf_counter() - started
+    return table
+
+
+def _results(cases, records):
+    """``CaseResult`` of every case, with its changes relative to the baseline."""
     base_record = records[next(i for i, c in enumerate(cases) if c.is_baseline)]
     results = []
     for case, rec in zip(cases, records):
@@ -194,7 +151,56 @@ def run_study(fmu_path, cases, *, command_csv=DEFAULT_CSV, output_interval=STUDY
             error=rec.get("error"), messages=rec.get("messages", []),
             wall_time=rec.get("wall_time"), worker=rec.get("worker"),
             model_origin=rec.get("model_origin")))
-    settings = {"fmu": str(fmu_path), "fmu_sha256": digest, "command_csv": str(command_csv),
+    return results
+
+
+def run_study(fmu_path, cases, *, command_csv=DEFAULT_CSV, output_interval=STUDY_INTERVAL,
+              stop_time=STOP_TIME, stop_at_full_stroke=True, scheduler=None, n_workers=None,
+              progress=True):
+    """Run ``cases`` through the FMU and measure each opening; a ``StudyResult``.
+
+    ``cases``: Case objects (``one_at_a_time``, ``grid``, ``make_case``) or dicts
+    {name: value}; the baseline is run first (added if missing). ``command_csv``: the
+    command-pressure history (columns time,p_command[,p_upstream], Pa absolute; a constant
+    p_upstream column is replaced in cases that vary it). ``output_interval``: the
+    communication step (s, default 1e-4 s, see the module docstring); ``stop_time`` (s).
+    ``scheduler``: None (a LocalCluster of ``n_workers`` processes, one thread each, closed
+    afterwards), an address, a ``distributed.Client``, or "serial" (this process).
+    ``progress``: a progress bar on stderr (tqdm in this process, Dask's own for a cluster).
+
+    Raises ProvenanceError if a worker would not run the FMU's bundled model, and
+    ValueError for an unusable command CSV. Failing cases do not raise: see ``failures``.
+    """
+    fmu_path = Path(fmu_path).resolve()
+    reference = Reference(fmu_path)
+    cases = [as_case(reference, c) for c in cases]
+    if not any(c.is_baseline for c in cases):
+        cases.insert(0, BASELINE)
+    table = _input_table(reference, command_csv, cases, stop_time, output_interval)
+    data = fmu_path.read_bytes()
+    digest = hashlib.sha256(data).hexdigest()
+    serial = isinstance(scheduler, str) and scheduler == "serial"
+    job = _Job(digest=digest, fmu_path=str(fmu_path), fmu_bytes=None if serial else data,
+               table=table, stop_time=float(stop_time), output_interval=float(output_interval),
+               stop_at_full_stroke=bool(stop_at_full_stroke), defaults=dict(reference.parameters))
+    started = time.perf_counter()
+    if serial:
+        description = f"serial, in process {os.getpid()}"
+        records = _run_serial(job, cases, progress)
+    else:
+        client, cluster, close, description = _start_client(scheduler, n_workers)
+        try:
+            started = time.perf_counter()  # the study, not the cluster's start
+            records = _run_distributed(client, job, cases, progress)
+        finally:
+            if close:
+                with _feed_cancellation_unlogged():
+                    client.close()
+                    if cluster is not None:
+                        cluster.close()
+    wall = time.perf_counter() - started
+    results = _results(cases, records)
+    settings = {"fmu": str(fmu_path), "fmu_sha256": digest, "command_csv": str(Path(command_csv)),
                 "output_interval": float(output_interval), "stop_time": float(stop_time),
                 "stop_at_full_stroke": bool(stop_at_full_stroke), "scheduler": description,
                 "wall_time": wall, "cases": len(cases),
@@ -202,40 +208,49 @@ def run_study(fmu_path, cases, *, command_csv=DEFAULT_CSV, output_interval=STUDY
     return StudyResult(results=results, reference=reference, settings=settings)
 
 
-def _run_distributed(client, job, cases, bar, max_in_flight):
-    from distributed import as_completed
-    threads = sum(client.nthreads().values()) or 1
-    window = max_in_flight or max(8, 4 * threads)
+def _run_serial(job, cases, progress):
+    """Records of the cases run one after the other in this process (tqdm's bar)."""
+    records, failed = [], 0
+    with tqdm(total=len(cases), desc="valve-study", unit="case", disable=not progress,
+              file=sys.stderr) as bar:
+        for index, case in enumerate(cases):
+            records.append(run_case(job, index, case))
+            if records[-1]["status"] == "error":
+                failed += 1
+                bar.set_postfix(failed=failed)
+            bar.update()
+    return records
+
+
+def _run_distributed(client, job, cases, progress):
+    """Records of the cases run on the cluster, gathered as they complete.
+
+    All cases are submitted at once: the scheduler holds back what the workers cannot start
+    yet (Dask's queuing of root tasks), and its progress bar (``distributed.progress``, on
+    stderr) follows them. It stops at a task that raised; the rest is gathered without it.
+    """
+    from contextlib import redirect_stdout
+
+    from distributed import as_completed, progress as dask_progress
     [job_future] = client.scatter([job], broadcast=True, hash=False)
+    futures = client.map(run_case, [job_future] * len(cases), range(len(cases)), cases,
+                         pure=False)
+    index = {future.key: i for i, future in enumerate(futures)}
     records = [None] * len(cases)
-    pending = {}  # future -> case index: at most ``window`` at a time
-    todo = iter(enumerate(cases))
-    completed = as_completed()
-
-    def submit():
-        item = next(todo, None)
-        if item is not None:
-            future = client.submit(run_case, job_future, *item, pure=False)
-            pending[future] = item[0]
-            completed.add(future)
-
     try:
-        for _ in range(window):
-            submit()
-        for future in completed:
-            index = pending.pop(future)
+        if progress:
+            with redirect_stdout(sys.stderr):  # stdout carries the results
+                dask_progress(futures, scheduler=client.scheduler.address,
+                              interval="0.2s" if sys.stderr.isatty() else "1s")
+        for future in as_completed(futures):
+            i = index[future.key]
             try:
-                record = future.result()
+                records[i] = future.result()
             except ProvenanceError:
                 raise
             except Exception as exc:  # e.g. the worker died (KilledWorker)
-                record = {"index": index, "status": "error", "messages": [],
-                          "error": f"{type(exc).__name__}: {exc}"}
-            records[index] = record
-            bar.update(record["status"] == "error")
-            submit()
+                records[i] = {"index": i, "status": "error", "messages": [],
+                              "error": f"{type(exc).__name__}: {exc}"}
     finally:
-        for future in list(pending):  # only after an error: cancel what is still queued
-            future.cancel()
+        client.cancel([f for f in futures if not f.done()])  # only after an error
     return records
-

@@ -13,6 +13,8 @@ import math
 import sys
 import time
 
+from tqdm import tqdm
+
 from valve_tools.figures.estimates import (cap_onset_estimate, model_parameters,
                                            oil_phase_speed, stroke_extrapolation_error)
 from valve_tools.figures.metrics import measure_opening
@@ -30,7 +32,8 @@ def _runs(fmu, command_csv, settings, stop):
     comm = settings.study_comm_step
     base = dict(CASES["4mm"])
     rows = []
-    for n, h in zip(settings.study_divisions, settings.study_steps):
+    steps = list(zip(settings.study_divisions, settings.study_steps))
+    for n, h in tqdm(steps, desc="step study", unit="run", leave=False, disable=None):
         traj = simulate(fmu, str(command_csv), stop_time=stop, output_interval=comm,
                         start_values={**base, "h": h}, fresh_process=True)
         fig = measure_opening(traj)

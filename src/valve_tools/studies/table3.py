@@ -8,6 +8,8 @@ is plain data (durations in s, effects as fractions of the baseline duration).
 import sys
 import time
 
+from tqdm import tqdm
+
 from valve_tools.figures.metrics import measure_opening
 from valve_tools.figures.reference import TABLE_3
 from valve_tools.running.fmu_run import simulate
@@ -64,7 +66,8 @@ def table3_study(fmu, curve, settings, params, log=_log):
     from valve_model import STANDARD_UPSTREAM_PRESSURE
     base = duration({}, STANDARD_UPSTREAM_PRESSURE)
     rows = []
-    for key, reading, start_values, p_up in table3_cases(params):
+    runs = tqdm(table3_cases(params), desc="Table 3", unit="run", leave=False, disable=None)
+    for key, reading, start_values, p_up in runs:
         d = duration(start_values, p_up)
         rows.append({"key": key, "reading": reading, "start_values": start_values,
                      "p_upstream": p_up, "duration": d,
