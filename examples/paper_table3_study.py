@@ -17,7 +17,9 @@ an absolute pressure (5 -> 4.5, 3.5, 2.5 bar abs; ``--upstream-basis gauge`` red
 
 writes ``paper-table3.csv``, ``paper-table3.md`` (with the rows against the paper's published
 values and, for the withheld entries, the calibration's predictions) and
-``paper-table3-tornado.png`` into the output folder (default ./study-out/, not committed). The same study from the command
+``paper-table3-tornado.png`` into the output folder (default ./study-out/, not committed); the
+other conventions add to the name (``paper-table3-preload-gauge-alternatives``), and files
+that hold another study are not replaced without ``--force``. The same study from the command
 line: ``valve-study --vary x_air=-10%,-30%,-50% --vary rho_oil=-10%,-30%,-50% --vary
 k=-10%,-30%,-50% --vary p_upstream=-10%,-30%,-50%``.
 
@@ -31,9 +33,10 @@ import sys
 from pathlib import Path
 
 from valve_tools.figures.reference import TABLE_3
-from valve_tools.reporting.study_output import format_markdown, write_outputs
+from valve_tools.reporting.study_output import (StudyExistsError, check_free, format_markdown,
+                                                write_outputs)
 from valve_tools.studies.cases import Reference, Variation, one_at_a_time
-from valve_tools.studies.execution import DEFAULT_CSV, STUDY_INTERVAL, run_study
+from valve_tools.studies.execution import DEFAULT_CSV, STUDY_INTERVAL, run_study, study_key
 
 CALIBRATION = (Path(__file__).resolve().parents[1] / "fmu_src" / "valve_model"
                / "reference_calibration.json")  # read as JSON: no valve_model import here
@@ -88,21 +91,36 @@ def against_the_paper(result, spring_hold="x_c", upstream_basis="absolute"):
     return "\n".join(lines) + "\n"
 
 
+def file_name(spring_hold="x_c", upstream_basis="absolute", alternatives=False):
+    """``paper-table3``, with the conventions that differ from the default appended."""
+    parts = ["paper-table3"] + (["preload"] if spring_hold == "preload" else [])
+    parts += (["gauge"] if upstream_basis == "gauge" else [])
+    return "-".join(parts + (["alternatives"] if alternatives else []))
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--fmu", default="valve.fmu", help="FMU (default ./valve.fmu)")
-    parser.add_argument("--input", default=str(DEFAULT_CSV), help="command-pressure CSV")
+    parser.add_argument("--input", default=str(DEFAULT_CSV),
+                        help="command-pressure CSV (columns time,p_command; Pa absolute)")
     parser.add_argument("--out", default="study-out", help="output folder (default %(default)s)")
     parser.add_argument("--step", type=float, default=STUDY_INTERVAL,
                         help="communication step, s (default %(default)g)")
-    parser.add_argument("--spring-hold", choices=("x_c", "preload"), default="x_c")
-    parser.add_argument("--upstream-basis", choices=("absolute", "gauge"), default="absolute")
+    parser.add_argument("--spring-hold", choices=("x_c", "preload"), default="x_c",
+                        help="varying k holds the pre-compression x_c (default) or the preload "
+                             "k x_c")
+    parser.add_argument("--upstream-basis", choices=("absolute", "gauge"), default="absolute",
+                        help="reduce p_upstream as an absolute pressure (default, 5 bar abs) or "
+                             "as a gauge pressure (4 bar gauge)")
     parser.add_argument("--alternatives", action="store_true",
                         help="also the other convention for k and for p_upstream")
     parser.add_argument("--scheduler", default=None,
                         help="Dask scheduler address, or 'serial' (default: a local cluster)")
-    parser.add_argument("--workers", type=int, default=None, help="local worker processes")
-    parser.add_argument("--quiet", action="store_true", help="no progress line")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="local worker processes (default: CPU count)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace files of the same name that hold another study")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
     args = parser.parse_args(argv)
     if not Path(args.fmu).is_file():
         parser.error(f"{args.fmu} does not exist: build it first with `python build_fmu.py`")
@@ -110,11 +128,17 @@ def main(argv=None):
     reference = Reference(args.fmu)
     cases = one_at_a_time(reference, table3_variations(args.spring_hold, args.upstream_basis,
                                                        args.alternatives))
-    result = run_study(args.fmu, cases, command_csv=args.input, output_interval=args.step,
-                       scheduler=args.scheduler, n_workers=args.workers,
-                       progress=not args.quiet)
+    name = file_name(args.spring_hold, args.upstream_basis, args.alternatives)
     title = "Paper Table 3: effect of parameters on the opening duration (our prediction)"
-    paths = write_outputs(result, args.out, name="paper-table3", title=title)
+    try:  # refuse before the study runs, not after it
+        key = study_key(args.fmu, cases, command_csv=args.input, output_interval=args.step)
+        check_free(args.out, name, key, args.force)
+        result = run_study(args.fmu, cases, command_csv=args.input, output_interval=args.step,
+                           scheduler=args.scheduler, n_workers=args.workers,
+                           progress=not args.quiet)
+        paths = write_outputs(result, args.out, name=name, title=title, force=args.force)
+    except (StudyExistsError, ValueError) as exc:
+        parser.error(str(exc))
     sys.stdout.write(format_markdown(result, title))
     comparison = against_the_paper(result, args.spring_hold, args.upstream_basis)
     sys.stdout.write(comparison)

@@ -159,7 +159,8 @@ def test_distributed_study_equals_serial_runs_and_reports_a_failure(valve_fmu, c
 
 def test_grid_only_study_writes_no_plot_says_why_and_removes_a_stale_one(valve_fmu,
                                                                         command_csv, tmp_path):
-    # valve-study in a fresh process (serial: it must not have imported valve_model)
+    # valve-study in a fresh process (serial: it must not have imported valve_model); the
+    # stale plot is of unknown origin, so replacing it takes --force (test below)
     out = tmp_path / "out"
     out.mkdir()
     stale = out / "grid-tornado.png"
@@ -167,7 +168,7 @@ def test_grid_only_study_writes_no_plot_says_why_and_removes_a_stale_one(valve_f
     proc = subprocess.run(
         [sys.executable, "-m", "valve_tools.cli.study", "--fmu", str(valve_fmu), "--input",
          str(command_csv), "--grid", "x_air=-10%", "--grid", "k=-10%", "--scheduler", "serial",
-         "--quiet", "--out", str(out), "--name", "grid"],
+         "--quiet", "--out", str(out), "--name", "grid", "--force"],
         cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert not stale.exists()
@@ -185,3 +186,46 @@ def test_help_shows_single_percent_signs(capsys):
         study_cli.main(["--help"])
     text = capsys.readouterr().out
     assert "-10% (fraction of the reference)" in text and "%%" not in text
+
+
+def test_valve_study_never_overwrites_another_studys_files_silently(valve_fmu, command_csv,
+                                                                    tmp_path, capsys):
+    out = tmp_path / "out"
+
+    def valve_study(*args):
+        return study_cli.main(["--fmu", str(valve_fmu), "--input", str(command_csv),
+                               "--scheduler", "serial", "--quiet", "--out", str(out), *args])
+
+    def files():
+        return {p.name: p.read_bytes() for p in out.iterdir()}
+
+    # two studies without --name: each gets a name of its own content, neither is touched
+    assert valve_study("--vary", "x_air=-10%") == 0
+    first = files()
+    assert len(first) == 3 and all(n.startswith("study-x_air-") for n in first)
+    assert valve_study("--vary", "k=-10%") == 0
+    both = files()
+    assert len(both) == 6 and {n: both[n] for n in first} == first  # the plot too
+    [md] = [n for n in first if n.endswith(".md")]
+    key = study_output.recorded_key(out, md[:-3])
+    assert key and f"- study key: `{key}`" in first[md].decode()
+    # the same study again replaces its own files
+    assert valve_study("--vary", "x_air=-10%") == 0
+    now = files()
+    assert sorted(now) == sorted(both)
+    capsys.readouterr()
+    # another study under an existing name: refused before it runs, nothing written
+    with pytest.raises(SystemExit) as refused:
+        valve_study("--vary", "rho_oil=-10%", "--name", md[:-3])
+    assert refused.value.code == 2
+    message = capsys.readouterr().err
+    assert "another study" in message and "--force" in message and md in message
+    assert files() == now
+    # files of unknown origin (a plot with no Markdown) are refused too
+    (out / "lone-tornado.png").write_bytes(b"a plot of an earlier study")
+    with pytest.raises(SystemExit):
+        valve_study("--vary", "rho_oil=-10%", "--name", "lone")
+    assert "unknown origin" in capsys.readouterr().err
+    # --force replaces them
+    assert valve_study("--vary", "rho_oil=-10%", "--name", md[:-3], "--force") == 0
+    assert study_output.recorded_key(out, md[:-3]) not in (None, key)

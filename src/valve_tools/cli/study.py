@@ -1,20 +1,24 @@
 """``valve-study``: parameter studies of the valve FMU from the command line.
 
 Cases from ``studies.cases`` (``--vary``, ``--grid``), run by ``studies.execution``, written
-by ``reporting.study_output``; the Markdown is printed too.
+by ``reporting.study_output``; the Markdown is printed too. The files are named after the
+study's content unless ``--name`` is given, and files that hold another study are not
+overwritten without ``--force`` (checked before the study runs).
 """
 
 import argparse
 import sys
 from pathlib import Path
 
-from valve_tools.reporting.study_output import tornado_note, write_outputs
+from valve_tools.reporting.study_output import (StudyExistsError, check_free, default_name,
+                                                tornado_note, write_outputs)
 from valve_tools.studies.cases import Reference, grid, one_at_a_time, parse_variation
-from valve_tools.studies.execution import DEFAULT_CSV, STOP_TIME, STUDY_INTERVAL, run_study
+from valve_tools.studies.execution import (DEFAULT_CSV, STOP_TIME, STUDY_INTERVAL, run_study,
+                                           study_key)
 from valve_tools.studies.results import FIGURES
 from valve_tools.studies.worker import ProvenanceError
 
-def main(argv=None):
+def _parser():
     parser = argparse.ArgumentParser(
         prog="valve-study",
         description="Parameter studies of the valve FMU, one case per FMU run, distributed "
@@ -46,39 +50,66 @@ def main(argv=None):
     parser.add_argument("--workers", type=int, default=None,
                         help="worker processes of the local cluster (default: CPU count)")
     parser.add_argument("--out", default="study-out", help="output folder (default %(default)s)")
-    parser.add_argument("--name", default="study", help="file name stem (default %(default)s)")
+    parser.add_argument("--name", default=None,
+                        help="file name stem (default: study-, the varied quantities and the "
+                             "first 8 hex digits of the study's key, a digest of its cases, "
+                             "FMU, command pressure and steps)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace files of that name that hold another study (without "
+                             "it valve-study refuses before running)")
     parser.add_argument("--figure", default="duration", choices=[f[0] for f in FIGURES],
                         help="figure of the tornado plot (default %(default)s)")
     parser.add_argument("--no-plot", action="store_true",
-                        help="no tornado plot (an earlier NAME-tornado.png is removed)")
-    parser.add_argument("--quiet", action="store_true", help="no progress line")
+                        help="no tornado plot (the same study's earlier NAME-tornado.png is "
+                             "removed)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    return parser
+
+
+def _cases(args, reference):
+    conventions = {"k": f"hold_{args.spring_hold}", "p_upstream": args.upstream_basis}
+    cases = one_at_a_time(reference, [parse_variation(v, conventions) for v in args.vary])
+    if args.grid:
+        cases += grid(reference, [parse_variation(v, conventions) for v in args.grid])[1:]
+    return cases
+
+
+def _written(paths, result, args, name, stale):
+    written = "\nwritten: " + ", ".join(str(p) for p in paths.values())
+    if "plot" not in paths:
+        written += "; " + tornado_note(result, not args.no_plot, name, args.figure)
+        if stale is not None:
+            written += f"; removed {stale}, left by an earlier run"
+    return written
+
+
+def main(argv=None):
+    parser = _parser()
     args = parser.parse_args(argv)
     if not args.vary and not args.grid:
         parser.error("nothing to vary: give --vary NAME=LEVELS and/or --grid NAME=LEVELS")
     if not Path(args.fmu).is_file():
         parser.error(f"{args.fmu} does not exist: build it first with `python build_fmu.py`")
-    conventions = {"k": f"hold_{args.spring_hold}", "p_upstream": args.upstream_basis}
     try:
-        reference = Reference(args.fmu)
-        cases = one_at_a_time(reference, [parse_variation(v, conventions) for v in args.vary])
-        if args.grid:
-            cases += grid(reference, [parse_variation(v, conventions) for v in args.grid])[1:]
-        result = run_study(args.fmu, cases, command_csv=args.input, output_interval=args.step,
-                           stop_time=args.stop_time, scheduler=args.scheduler,
+        cases = _cases(args, Reference(args.fmu))
+        settings = {"command_csv": args.input, "output_interval": args.step,
+                    "stop_time": args.stop_time}
+        if not Path(args.input).is_file():
+            raise ValueError(f"{args.input} does not exist (the reference command-pressure "
+                             f"CSV is written by valve-calibrate); pass --input")
+        key = study_key(args.fmu, cases, **settings)
+        name = args.name or default_name(cases, key)
+        check_free(args.out, name, key, args.force)  # before the study, not after it
+        stale = Path(args.out) / f"{name}-tornado.png"
+        stale = stale if stale.is_file() else None
+        result = run_study(args.fmu, cases, **settings, scheduler=args.scheduler,
                            n_workers=args.workers, progress=not args.quiet)
-    except (ValueError, ProvenanceError) as exc:
+        paths = write_outputs(result, args.out, name=name, plot=not args.no_plot,
+                              figure=args.figure, force=args.force)
+    except (ValueError, ProvenanceError, StudyExistsError) as exc:
         parser.error(str(exc))
-    stale = Path(args.out) / f"{args.name}-tornado.png"
-    stale = stale if stale.is_file() else None
-    paths = write_outputs(result, args.out, name=args.name, plot=not args.no_plot,
-                          figure=args.figure)
     sys.stdout.write(paths["markdown"].read_text(encoding="utf-8"))
-    written = "\nwritten: " + ", ".join(str(p) for p in paths.values())
-    if "plot" not in paths:
-        written += "; " + tornado_note(result, not args.no_plot, args.name, args.figure)
-        if stale is not None:
-            written += f"; removed {stale}, left by an earlier run"
-    print(written)
+    print(_written(paths, result, args, name, stale))
     return 1 if result.failures else 0
 
 

@@ -3,9 +3,16 @@ tornado plot (``study_plots``) of its one-at-a-time cases.
 
 ``write_outputs`` writes all three; a study with no one-at-a-time case (a grid of several
 quantities) gets no plot, and the Markdown says so (``tornado_note``).
+
+Files are never overwritten with another study's silently: the Markdown records the
+study's key (``execution.study_key``: its cases, FMU, command pressure and steps), the
+default file name is made from the varied quantities and the key (``default_name``), and
+``check_free`` refuses files that hold another study, or files of unknown origin, unless
+``force`` is given. Running the same study again replaces its own files.
 """
 
 import csv
+import re
 from pathlib import Path
 
 from valve_tools.reporting.render import render_markdown
@@ -83,14 +90,71 @@ def tornado_note(result, plot=True, name="study", figure="duration"):
             f"the one-at-a-time cases")
 
 
-def write_outputs(result, out_dir, name="study", plot=True, figure="duration", title=None):
+class StudyExistsError(FileExistsError):
+    """The output files of a study's name hold another study (or files of unknown origin)."""
+
+
+_KEY_LINE = re.compile(r"^- study key: `([0-9a-f]{64})`", re.M)
+
+
+def output_paths(out_dir, name):
+    """{"csv", "markdown", "plot"}: the paths of a study's files named ``name``."""
+    out_dir = Path(out_dir)
+    return {"csv": out_dir / f"{name}.csv", "markdown": out_dir / f"{name}.md",
+            "plot": out_dir / f"{name}-tornado.png"}
+
+
+def default_name(cases, key):
+    """The file name stem of a study: "study-", the varied quantities, the key's first 8
+    hex digits (e.g. ``study-k-x_air-3fa2c1d0``)."""
+    names = []
+    for case in cases:
+        for level in case.levels:
+            if level.name not in names:
+                names.append(level.name)
+    quantities = "-".join(names)[:60].rstrip("-")
+    return "-".join(part for part in ("study", quantities, key[:8]) if part)
+
+
+def recorded_key(out_dir, name):
+    """The study key recorded in ``<name>.md``, or None (no such file, or no key in it)."""
+    md = output_paths(out_dir, name)["markdown"]
+    if not md.is_file():
+        return None
+    found = _KEY_LINE.search(md.read_text(encoding="utf-8", errors="replace"))
+    return found.group(1) if found else None
+
+
+def check_free(out_dir, name, key, force=False):
+    """Raise ``StudyExistsError`` if files named ``name`` in ``out_dir`` hold another study
+    than the one of ``key`` (or one whose key is not recorded), unless ``force``."""
+    present = [p for p in output_paths(out_dir, name).values() if p.exists()]
+    if force or not present:
+        return
+    theirs = recorded_key(out_dir, name)
+    if theirs == key:
+        return
+    what = (f"another study (key {theirs[:8]}, this one {key[:8]})" if theirs
+            else "files of unknown origin (no study key recorded)")
+    raise StudyExistsError(f"{', '.join(str(p) for p in present)}: {what}; not overwritten. "
+                           f"Give another --name or --out, or --force to replace them.")
+
+
+def write_outputs(result, out_dir, name=None, plot=True, figure="duration", title=None,
+                  force=False):
     """Write <name>.csv, <name>.md and <name>-tornado.png into ``out_dir``; their paths.
 
+    ``name``: the file name stem (default: ``default_name``). Raises ``StudyExistsError``
+    if those files hold another study (``check_free``), unless ``force``.
     Without a plot (``plot=False``, or no one-at-a-time case: ``tornado_note`` says which,
     in the Markdown too) a ``<name>-tornado.png`` left by an earlier run is removed, so the
     folder never pairs this study's table with another study's plot.
     """
     out_dir = Path(out_dir)
+    key = result.settings["key"]
+    if name is None:
+        name = default_name([r.case for r in result.results], key)
+    check_free(out_dir, name, key, force)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {"csv": write_csv(result, out_dir / f"{name}.csv")}
     md = paths["markdown"] = out_dir / f"{name}.md"

@@ -46,6 +46,7 @@ stderr: tqdm's in this process, Dask's for a cluster.
 
 import asyncio
 import hashlib
+import json
 import logging
 import os
 import sys
@@ -154,6 +155,40 @@ def _results(cases, records):
     return results
 
 
+def _prepared(reference, cases):
+    """The cases as Case objects, the baseline first (added if missing)."""
+    cases = [as_case(reference, c) for c in cases]
+    if not any(c.is_baseline for c in cases):
+        cases.insert(0, BASELINE)
+    return cases
+
+
+def _key(fmu_digest, command_csv, cases, output_interval, stop_time, stop_at_full_stroke):
+    content = {"fmu_sha256": fmu_digest,
+               "command_csv_sha256": hashlib.sha256(Path(command_csv).read_bytes()).hexdigest(),
+               "output_interval": repr(float(output_interval)),
+               "stop_time": repr(float(stop_time)),
+               "stop_at_full_stroke": bool(stop_at_full_stroke),
+               "cases": [[c.label, sorted((n, repr(float(v))) for n, v in c.start_values.items()),
+                          None if c.p_upstream is None else repr(float(c.p_upstream))]
+                         for c in cases]}
+    return hashlib.sha256(json.dumps(content, sort_keys=True).encode("utf-8")).hexdigest()
+
+
+def study_key(fmu_path, cases, *, command_csv=DEFAULT_CSV, output_interval=STUDY_INTERVAL,
+              stop_time=STOP_TIME, stop_at_full_stroke=True):
+    """The study's key: SHA-256 (hex) of what decides its results, the FMU's bytes, the
+    command-pressure CSV's bytes, the steps (s) and the cases as ``run_study`` runs them.
+
+    Two studies with the same key give the same tables; ``run_study`` records it in
+    ``settings["key"]``, and ``reporting.study_output`` names and guards files by it.
+    """
+    fmu_path = Path(fmu_path).resolve()
+    cases = _prepared(Reference(fmu_path), cases)
+    digest = hashlib.sha256(fmu_path.read_bytes()).hexdigest()
+    return _key(digest, command_csv, cases, output_interval, stop_time, stop_at_full_stroke)
+
+
 def run_study(fmu_path, cases, *, command_csv=DEFAULT_CSV, output_interval=STUDY_INTERVAL,
               stop_time=STOP_TIME, stop_at_full_stroke=True, scheduler=None, n_workers=None,
               progress=True):
@@ -173,9 +208,7 @@ def run_study(fmu_path, cases, *, command_csv=DEFAULT_CSV, output_interval=STUDY
     """
     fmu_path = Path(fmu_path).resolve()
     reference = Reference(fmu_path)
-    cases = [as_case(reference, c) for c in cases]
-    if not any(c.is_baseline for c in cases):
-        cases.insert(0, BASELINE)
+    cases = _prepared(reference, cases)
     table = _input_table(reference, command_csv, cases, stop_time, output_interval)
     data = fmu_path.read_bytes()
     digest = hashlib.sha256(data).hexdigest()
@@ -204,7 +237,9 @@ def run_study(fmu_path, cases, *, command_csv=DEFAULT_CSV, output_interval=STUDY
                 "output_interval": float(output_interval), "stop_time": float(stop_time),
                 "stop_at_full_stroke": bool(stop_at_full_stroke), "scheduler": description,
                 "wall_time": wall, "cases": len(cases),
-                "workers": sorted({r.worker for r in results if r.worker})}
+                "workers": sorted({r.worker for r in results if r.worker}),
+                "key": _key(digest, command_csv, cases, output_interval, stop_time,
+                            stop_at_full_stroke)}
     return StudyResult(results=results, reference=reference, settings=settings)
 
 
