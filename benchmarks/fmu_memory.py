@@ -130,9 +130,11 @@ def fmpy_cycles(fmu, identifier, vr, cycles):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"))
-    parser.add_argument("--cycles", type=int, default=1000)
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
+    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"),
+                        help="FMU to measure (default: valve.fmu in the repository)")
+    parser.add_argument("--cycles", type=int, default=1000,
+                        help="instantiate/simulate/free cycles (default %(default)s)")
     args = parser.parse_args(argv)
     from fmpy import read_model_description
     vr = {v.name: v.valueReference

@@ -285,11 +285,14 @@ def compiled(repeat):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"))
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
+    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"),
+                        help="FMU to measure (default: valve.fmu in the repository)")
     parser.add_argument("--compare", help="another build of the valve FMU, measured beside it")
-    parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--no-studies", action="store_true", help="skip section 5")
+    parser.add_argument("--repeat", type=int, default=3,
+                        help="runs per figure, the median kept (default %(default)s)")
+    parser.add_argument("--no-studies", action="store_true",
+                        help="skip section 5 (study throughput)")
     args = parser.parse_args(argv)
     out = []
 

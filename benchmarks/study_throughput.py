@@ -1,5 +1,6 @@
-"""Throughput of valve_tools.studies.execution: cases per second in this process and on local Dask
-clusters of 1 and 2 single-threaded worker processes, side by side in one run.
+"""Throughput of parameter studies (valve_tools.studies.execution): cases per second in
+this process and on local Dask clusters of 1 and 2 single-threaded worker processes, side
+by side in one run.
 
     python benchmarks/study_throughput.py --fmu valve.fmu [--cases 24] [--workers 1,2]
 
@@ -77,9 +78,10 @@ def measure(label, fmu, cases, workers, **options):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--fmu", default="valve.fmu")
-    parser.add_argument("--input", default=str(DEFAULT_CSV), help="command-pressure CSV")
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
+    parser.add_argument("--fmu", default="valve.fmu", help="FMU to run (default ./valve.fmu)")
+    parser.add_argument("--input", default=str(DEFAULT_CSV),
+                        help="command-pressure CSV (columns time,p_command; Pa absolute)")
     parser.add_argument("--cases", type=int, default=24, help="cases per run (default 24)")
     parser.add_argument("--step", type=float, default=STUDY_INTERVAL,
                         help="communication step, s (default %(default)g)")

@@ -95,9 +95,11 @@ def plot(rows, path):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"))
-    parser.add_argument("--output", type=Path, default=Path("duty-cycle-out"))
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
+    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"),
+                        help="FMU to run (default: valve.fmu in the repository)")
+    parser.add_argument("--output", type=Path, default=Path("duty-cycle-out"),
+                        help="folder for duty_cycle.csv and the plot (default %(default)s)")
     args = parser.parse_args(argv)
     rows, notes = run(args.fmu)
     args.output.mkdir(parents=True, exist_ok=True)

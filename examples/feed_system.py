@@ -122,12 +122,17 @@ def plot(rows, path):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"))
-    parser.add_argument("--volume", type=float, default=2.0, help="tank volume, m3")
-    parser.add_argument("--stop", type=float, default=1.0, help="s")
-    parser.add_argument("--step", type=float, default=1e-4, help="communication step, s")
-    parser.add_argument("--output", type=Path, default=Path("feed-system-out"))
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
+    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"),
+                        help="FMU to run (default: valve.fmu in the repository)")
+    parser.add_argument("--volume", type=float, default=2.0,
+                        help="tank volume, m3 (default %(default)g)")
+    parser.add_argument("--stop", type=float, default=1.0,
+                        help="stop time, s (default %(default)g)")
+    parser.add_argument("--step", type=float, default=1e-4,
+                        help="communication step, s (default %(default)g)")
+    parser.add_argument("--output", type=Path, default=Path("feed-system-out"),
+                        help="folder for the CSV and the plot (default %(default)s)")
     args = parser.parse_args(argv)
     rows = run(args.fmu, args.volume, args.stop, args.step)
     args.output.mkdir(parents=True, exist_ok=True)

@@ -208,7 +208,7 @@ def build_fmu(output_path="valve.fmu", validate=True, fmu_src=FMU_SRC) -> Path:
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(prog="valve-build", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="valve-build", description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--output", "-o", default="valve.fmu", type=Path,
                         help="path of the FMU to write (default: ./valve.fmu)")
     parser.add_argument("--no-validate", action="store_true",
