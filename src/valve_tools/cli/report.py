@@ -12,6 +12,7 @@ from valve_tools.studies.validate import DEFAULT_CSV
 
 
 def main(argv=None):
+    """``valve-report`` (``argv``: the arguments; None: sys.argv); 0 when written."""
     parser = argparse.ArgumentParser(
         prog="valve-report",
         description="Write the validation report (Markdown, HTML, PNG plots) of the valve "

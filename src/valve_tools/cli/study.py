@@ -84,6 +84,7 @@ def _written(paths, result, args, name, stale):
 
 
 def main(argv=None):
+    """``valve-study`` (``argv``: the arguments; None: sys.argv); 0, or 1 if a case failed."""
     parser = _parser()
     args = parser.parse_args(argv)
     if not args.vary and not args.grid:

@@ -18,6 +18,8 @@ from valve_tools.studies.validate import (CRACK_ABS_TOLERANCE, DEFAULT_CSV, DURA
 
 
 def main(argv=None):
+    """``valve-table1`` (``argv``: the arguments; None: sys.argv); 0, or 1 if Table 1 is
+    not reproduced within the acceptance criteria."""
     parser = argparse.ArgumentParser(
         prog="valve-table1",
         description="Reproduce the paper's Table 1 (and Table 2) through the built FMU.")

@@ -66,6 +66,7 @@ class OpeningFigures:
     rate_phase2_after_switch: Optional[float] = None
 
     def as_dict(self):
+        """The figures as a dict (SI: s, Pa gauge, m/s; None where an event did not occur)."""
         return dict(self.__dict__)
 
 

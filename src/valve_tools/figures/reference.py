@@ -10,6 +10,9 @@ from typing import Optional
 
 @dataclass(frozen=True)
 class PublishedFigure:
+    """One published figure: its key, table and label, its unit ("Pa" gauge, "s", "m/s"),
+    the paper's simulated value and, where published, the experiment's (in that unit)."""
+
     key: str
     table: str
     label: str
@@ -67,6 +70,7 @@ class Table3Row:
 
     @property
     def withheld(self):
+        """True where our copy of the paper withholds the effect (an independent check)."""
         return self.effect is None
 
 

@@ -76,15 +76,18 @@ class Reference:
 
     @property
     def names(self):
+        """The quantities a study may vary: the Real parameters and ``p_upstream``."""
         return tuple(self.parameters) + ("p_upstream",)
 
     def check_name(self, name):
+        """``name`` if a study may vary it (``names``), else ValueError listing them."""
         if name not in self.names:
             raise ValueError(f"{name!r} is not a parameter of the FMU nor p_upstream; "
                              f"known: {', '.join(self.names)}")
         return name
 
     def value(self, name):
+        """The reference value of ``name``, SI (``p_upstream``: Pa absolute)."""
         return self.p_upstream if self.check_name(name) == "p_upstream" else self.parameters[name]
 
     def to_si(self, name, value):
@@ -179,6 +182,7 @@ class Case:
 
     @property
     def is_baseline(self):
+        """True for the standard reference itself (nothing set)."""
         return not self.start_values and self.p_upstream is None
 
     def settings_text(self, reference):

@@ -47,10 +47,12 @@ class StudyResult:
 
     @property
     def baseline(self):
+        """The baseline's ``CaseResult`` (the standard reference), or None."""
         return next((r for r in self.results if r.case.is_baseline), None)
 
     @property
     def failures(self):
+        """The cases with status "error", in submission order."""
         return [r for r in self.results if r.status == "error"]
 
 
