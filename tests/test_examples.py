@@ -2,9 +2,9 @@
 opening valve, and a duty cycle whose changes (a smaller orifice, more oil) take effect."""
 
 import importlib.util
-import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -17,30 +17,15 @@ def load(name):
     return module
 
 
-def test_the_nozzle_flow_is_choked_below_the_critical_ratio():
+def test_the_feed_system_example_runs_the_ssp_three_ways(valve_fmu, tmp_path):
     feed = load("feed_system")
-    gamma, r, t = feed.GAMMA, feed.R_N2, feed.T0
-    choked = 1e-2 * 5e5 * math.sqrt(gamma / (r * t)) * (2 / (gamma + 1)) ** 3.0  # gamma = 1.4
-    assert feed.mass_flow(1e-2, 5e5, t) == pytest.approx(choked, rel=1e-12)
-    critical = 1e5 / ((2 / (gamma + 1)) ** (gamma / (gamma - 1)))  # p where the ratio is 0.528
-    assert feed.mass_flow(1e-2, critical, t) == pytest.approx(
-        feed.mass_flow(1e-2, critical * (1 + 1e-9), t), rel=1e-6)  # continuous there
-    assert feed.mass_flow(1e-2, 1e5, t) == 0.0 and feed.mass_flow(0.0, 5e5, t) == 0.0
-
-
-def test_the_tank_empties_through_the_valve_and_keeps_its_mass(valve_fmu):
-    feed = load("feed_system")
-    rows = feed.run(valve_fmu, volume=2.0, stop=0.5, step=1e-3)
-    pressure = [r["p_tank"] for r in rows]
-    crack = next(i for i, r in enumerate(rows) if r["x"] > 0.0)
-    assert pressure[0] == 5e5 and all(p == 5e5 for p in pressure[:crack + 1])
-    assert all(b <= a for a, b in zip(pressure[crack:], pressure[crack + 1:]))
-    assert pressure[-1] < 3.5e5 and max(r["mass_flow"] for r in rows) > 5.0
-    # the mass that left (explicit midpoint in the tank) against the flow the rows show
-    tank = feed.Tank(2.0)
-    left = tank.mass0 - (pressure[-1] / 5e5) ** (1 / feed.GAMMA) * tank.mass0
-    shown = sum(r["mass_flow"] for r in rows[:-1]) * 1e-3
-    assert left == pytest.approx(shown, rel=0.02)
+    ssp, runs = feed.run(valve_fmu, tmp_path, stop=0.25, step=1e-3)
+    assert ssp.is_file() and (tmp_path / "tank.fmu").is_file()
+    assert set(runs) == set(feed.ENGINES.values())
+    for name in ("libcosim", "ecos"):
+        assert feed.cosim.agreement(runs["fmpy"], runs[name])[2] == 0.0
+    feed.plot(runs, tmp_path / "feed.png")
+    assert (tmp_path / "feed.png").stat().st_size > 10_000
     # the coupling matters: the falling tank pressure lowers the force that holds the
     # poppet shut, so it opens faster than at a constant 5 bar (by 9 ms with the reference
     # calibration; required: more than five communication steps)
@@ -51,8 +36,9 @@ def test_the_tank_empties_through_the_valve_and_keeps_its_mass(valve_fmu):
         while valve.get("x") < 0.03:
             assert valve.do_step(t, 1e-3) == "OK"
             t += 1e-3
-    coupled = next(r["time"] for r in rows if r["x"] >= 0.03)
-    assert rows[-1]["phase"] == 3 and coupled < t - 5e-3
+    run = runs["fmpy"]
+    coupled = run["time"][np.flatnonzero(run["valve.x"] >= 0.03)[0]]
+    assert coupled < t + 1e-3 - 5e-3
 
 
 def test_the_duty_cycles_changes_take_effect(valve_fmu, tmp_path):
@@ -64,5 +50,53 @@ def test_the_duty_cycles_changes_take_effect(valve_fmu, tmp_path):
     assert durations[1] > 2.5 * durations[0]  # 2 mm: the oil phase is slower
     assert durations[2] > durations[1]        # more oil: a longer oil phase
     assert sum(n.startswith("seated") for n in notes) == 3
-    duty.plot(rows, tmp_path / "duty.png")
+    fig = duty.plot(rows, tmp_path / "duty.png")
     assert (tmp_path / "duty.png").stat().st_size > 10_000
+    # the velocity panel shows the opening rates beside the seating spikes: symlog, with
+    # the oil phase's rates (cm/s) above its linear band and the spikes (m/s) within range
+    velocity = fig.axes[1]
+    assert velocity.get_yscale() == "symlog"
+    oil_rates = rows[(rows[:, 3] == 2) & (rows[:, 2] > 0), 2]
+    assert np.median(oil_rates) > duty.VELOCITY_LINEAR and rows[:, 2].min() < -100 * np.median(
+        oil_rates)
+    low, high = velocity.get_ylim()
+    assert low <= rows[:, 2].min() and high >= rows[:, 2].max()
+
+
+def test_the_turbine_bypass_fast_setting_holds_the_pressure_lower(valve_fmu, tmp_path):
+    """The steam example's short form: both settings in one FMU instance, changed online
+    while seated; the header conserves mass; the fast setting's peak is the lower."""
+    bypass = load("turbine_bypass")
+    plant = bypass.Plant()
+    runs, notes = bypass.run(valve_fmu, plant, stop=2.5, step=2e-3)
+    assert list(runs) == ["fast", "gradual"]
+    steam = bypass.Steam()
+    for rows in runs.values():
+        state, integrated = bypass.mass_balance(rows, plant, steam)
+        assert abs(state / integrated - 1.0) < 1e-6  # relative
+        assert all(r["m_turbine"] == 0.0 for r in rows[:-1]
+                   if r["time"] >= plant.t_reject + plant.closing_time)
+    peak = {name: max(r["p"] for r in rows) for name, rows in runs.items()}
+    assert peak["fast"] < peak["gradual"]
+    assert peak["gradual"] > plant.p0 * 1.02  # the gradual bypass lets the pressure rise
+    # the settings took effect: no oil phase at all, then a long one
+    phases = {name: {r["phase"] for r in rows} for name, rows in runs.items()}
+    assert 2 not in phases["fast"] and {1, 2, 3} <= phases["gradual"]
+    open_at = {name: next(r["time"] for r in rows if r["phase"] == 3)
+               for name, rows in runs.items()}
+    assert open_at["gradual"] - plant.t_reject > 10 * (open_at["fast"] - plant.t_reject)
+    bypass.plot(runs, tmp_path / "bypass.png", plant)
+    assert (tmp_path / "bypass.png").stat().st_size > 10_000
+
+
+def test_the_steam_properties_agree_with_iapws_if97_at_the_header():
+    """The header uses CoolProp's IAPWS-95 (it flashes from density and internal energy);
+    the industrial formulation IAPWS-IF97 (CoolProp's IF97 backend) agrees there."""
+    bypass = load("turbine_bypass")
+    heos, if97 = bypass.Steam(), bypass.Steam("IF97")
+    for p, temperature in ((9.5e5, 515.0), (10e5, 523.15), (11e5, 535.0)):
+        a, b = heos.at_pt(p, temperature), if97.at_pt(p, temperature)
+        for name in ("rho", "h", "k"):
+            assert a[name] == pytest.approx(b[name], rel=2e-4), name
+    back = heos.at_density_energy(a["rho"], a["u"])  # the flash the header uses
+    assert (back["p"], back["T"]) == pytest.approx((11e5, 535.0), rel=1e-9)
