@@ -32,6 +32,7 @@ import json
 import sys
 from pathlib import Path
 
+from valve_tools.cli.study import add_cluster_options, add_convention_options
 from valve_tools.figures.reference import TABLE_3
 from valve_tools.reporting.study_output import (StudyExistsError, check_free, format_markdown,
                                                 write_outputs)
@@ -106,18 +107,10 @@ def main(argv=None):
     parser.add_argument("--out", default="study-out", help="output folder (default %(default)s)")
     parser.add_argument("--step", type=float, default=STUDY_INTERVAL,
                         help="communication step, s (default %(default)g)")
-    parser.add_argument("--spring-hold", choices=("x_c", "preload"), default="x_c",
-                        help="varying k holds the pre-compression x_c (default) or the preload "
-                             "k x_c")
-    parser.add_argument("--upstream-basis", choices=("absolute", "gauge"), default="absolute",
-                        help="reduce p_upstream as an absolute pressure (default, 5 bar abs) or "
-                             "as a gauge pressure (4 bar gauge)")
+    add_convention_options(parser)  # as valve-study's
     parser.add_argument("--alternatives", action="store_true",
                         help="also the other convention for k and for p_upstream")
-    parser.add_argument("--scheduler", default=None,
-                        help="Dask scheduler address, or 'serial' (default: a local cluster)")
-    parser.add_argument("--workers", type=int, default=None,
-                        help="local worker processes (default: CPU count)")
+    add_cluster_options(parser)
     parser.add_argument("--force", action="store_true",
                         help="replace files of the same name that hold another study")
     parser.add_argument("--quiet", action="store_true", help="no progress bar on stderr")

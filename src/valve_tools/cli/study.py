@@ -18,6 +18,25 @@ from valve_tools.studies.execution import (DEFAULT_CSV, STOP_TIME, STUDY_INTERVA
 from valve_tools.studies.results import FIGURES
 from valve_tools.studies.worker import ProvenanceError
 
+def add_convention_options(parser):
+    """--spring-hold and --upstream-basis: what is held when k or p_upstream is varied."""
+    parser.add_argument("--spring-hold", choices=("x_c", "preload"), default="x_c",
+                        help="varying k holds the pre-compression x_c (default: preload and "
+                             "crack pressure change) or the preload k x_c (x_c adjusted)")
+    parser.add_argument("--upstream-basis", choices=("absolute", "gauge"), default="absolute",
+                        help="fractions of p_upstream apply to the absolute pressure (default, "
+                             "5 bar abs) or to the gauge pressure (4 bar gauge)")
+
+
+def add_cluster_options(parser):
+    """--scheduler and --workers: where the cases run."""
+    parser.add_argument("--scheduler", default=None,
+                        help="address of a running Dask scheduler (tcp://host:8786), or "
+                             "'serial' to run in this process; default: a local cluster")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="worker processes of the local cluster (default: CPU count)")
+
+
 def _parser():
     parser = argparse.ArgumentParser(
         prog="valve-study",
@@ -34,21 +53,12 @@ def _parser():
                         help="one at a time: each level of NAME with the rest at the reference")
     parser.add_argument("--grid", action="append", default=[], metavar="NAME=LEVELS",
                         help="cartesian product of all --grid quantities' levels")
-    parser.add_argument("--spring-hold", choices=("x_c", "preload"), default="x_c",
-                        help="varying k holds the pre-compression x_c (default: preload and "
-                             "crack pressure change) or the preload k x_c (x_c adjusted)")
-    parser.add_argument("--upstream-basis", choices=("absolute", "gauge"), default="absolute",
-                        help="fractions of p_upstream apply to the absolute pressure (default, "
-                             "5 bar abs) or to the gauge pressure (4 bar gauge)")
+    add_convention_options(parser)
     parser.add_argument("--step", type=float, default=STUDY_INTERVAL,
                         help="communication step, s (default %(default)g; 1e-5 as valve-table1)")
     parser.add_argument("--stop-time", type=float, default=STOP_TIME,
                         help="stop time, s (default %(default)g; runs end at full stroke)")
-    parser.add_argument("--scheduler", default=None,
-                        help="address of a running Dask scheduler (tcp://host:8786), or "
-                             "'serial' to run in this process; default: a local cluster")
-    parser.add_argument("--workers", type=int, default=None,
-                        help="worker processes of the local cluster (default: CPU count)")
+    add_cluster_options(parser)
     parser.add_argument("--out", default="study-out", help="output folder (default %(default)s)")
     parser.add_argument("--name", default=None,
                         help="file name stem (default: study-, the varied quantities and the "
