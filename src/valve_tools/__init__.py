@@ -7,8 +7,10 @@
     calibration | studies
                   recovering the paper's unknowns (valve-calibrate) | validation, the step
                   studies, Table 3, parameter studies (Dask); neither imports the other
-    packaging     building valve.fmu: bundle, native front, model description, documentation
-    running       running a built FMU through fmpy (fresh process, provenance), the plain model
+    packaging     building valve.fmu (and tank.fmu, the SSP): native front, model description,
+                  documentation, status table, cross-check folder
+    running       running a built FMU through fmpy (fresh process, provenance), co-simulation
+                  engines (cosim), the plain model
     figures       what a figure is (metrics, estimates) and what the paper publishes (reference)
 
 The physics is in ``valve_model`` (``fmu_src/valve_model``), below all of them.
