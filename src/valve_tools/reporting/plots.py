@@ -287,11 +287,11 @@ def command_pressure_figure(csv_time, csv_pc, held_time, held_pc, p_ambient, cra
 def step_study_figure(study, path):
     """Fig. 7: opening duration (4 mm) against the internal RK4 step h (log axis).
 
-    ``study``: the dict of ``report.step_study``: ``h``, ``duration``, ``t_switch`` (h
-    decreasing), ``rows`` (with ``rounding``, ``used_for_order``), ``h_cap_estimate``
-    (``report.cap_onset_estimate``: where the oil-phase step cap is estimated to start
-    acting), ``h_default``, ``duration_default``, ``comm_step``, ``order`` and
-    ``order_switch``.
+    ``study``: the dict of ``studies.step_size.step_study``: ``h``, ``duration``,
+    ``t_switch`` (h decreasing), ``rows`` (with ``rounding``, ``used_for_order``),
+    ``h_cap_estimate`` (``figures.estimates.cap_onset_estimate``: where the oil-phase step
+    cap is estimated to start acting), ``h_default``, ``duration_default``, ``comm_step``,
+    ``order`` and ``order_switch``.
     """
     h = np.asarray(study["h"], dtype=float)
     dur = np.asarray(study["duration"], dtype=float)
