@@ -231,12 +231,20 @@ def fmpy_cycles(fmu, identifier, vr, cycles):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"))
-    parser.add_argument("--cycles", type=int, default=1000)
-    parser.add_argument("--refused", type=int, default=1_000_000)
-    parser.add_argument("--logged", type=int, default=100_000)
-    parser.add_argument("--openings", type=int, default=500)
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
+    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"),
+                        help="FMU to measure (default: valve.fmu in the repository)")
+    parser.add_argument("--cycles", type=int, default=1000,
+                        help="instantiate/simulate/free cycles (default %(default)s)")
+    parser.add_argument("--refused", type=int, default=1_000_000,
+                        help="refused inputs in one instance, with their category off and "
+                             "again on (default %(default)s)")
+    parser.add_argument("--logged", type=int, default=100_000,
+                        help="messages logged in one instance with logging on (default "
+                             "%(default)s)")
+    parser.add_argument("--openings", type=int, default=500,
+                        help="open-and-close cycles whose valve events the model keeps "
+                             "(default %(default)s)")
     args = parser.parse_args(argv)
     from fmpy import read_model_description
     vr = {v.name: v.valueReference
