@@ -32,11 +32,17 @@ CLEAN_ENV = {"PATH": "/usr/bin:/bin"}
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"))
-    parser.add_argument("--sequences", type=int, default=500)
-    parser.add_argument("--length", type=int, default=200, help="calls per sequence")
-    parser.add_argument("--seed", type=int, default=1000, help="of the first sequence")
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
+    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"),
+                        help="FMU to run (default: valve.fmu in the repository)")
+    parser.add_argument("--sequences", type=int, default=500,
+                        help="random call sequences, each in a fresh host process (default "
+                             "%(default)s)")
+    parser.add_argument("--length", type=int, default=200,
+                        help="calls per sequence (default %(default)s)")
+    parser.add_argument("--seed", type=int, default=1000,
+                        help="seed of the first sequence; the next ones count up (default "
+                             "%(default)s)")
     args = parser.parse_args(argv)
     from fmpy import read_model_description
     md = read_model_description(args.fmu)

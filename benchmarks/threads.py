@@ -116,11 +116,13 @@ def libcosim(program, fmu, vrs, steps, rounds, cores=None, shim=None):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"))
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
+    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"),
+                        help="FMU to measure (default: valve.fmu in the repository)")
     parser.add_argument("--steps", type=int, default=4000,
-                        help="communication steps of 1e-4 s per instance (default 4000)")
-    parser.add_argument("--rounds", type=int, default=9)
+                        help="communication steps of 1e-4 s per instance (default %(default)s)")
+    parser.add_argument("--rounds", type=int, default=9,
+                        help="rounds of both ways, back to back (default %(default)s)")
     args = parser.parse_args(argv)
     fmu = Path(args.fmu).resolve()
     guid, vrs = _value_references(fmu)

@@ -17,7 +17,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = ("examples/paper_table3_study.py", "examples/feed_system.py",
            "examples/duty_cycle.py", "examples/turbine_bypass.py", "benchmarks/speed.py",
-           "benchmarks/fmu_memory.py", "benchmarks/study_throughput.py")
+           "benchmarks/fmu_memory.py", "benchmarks/study_throughput.py",
+           "benchmarks/threads.py", "benchmarks/host_fuzz.py")
 #: Options whose help belongs to another open issue's rewrite of their module.
 KNOWN_INCOMPLETE = {
     ("valve-calibrate", "--quiet"): "the calibration subpackage is being restructured (issue 14)",
