@@ -23,6 +23,11 @@ import weakref
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
+if __package__:  # the slave's side of the native front's contract (its messages)
+    from .front_channel import FrontChannel
+else:
+    from front_channel import FrontChannel
+
 try:  # never raise while pythonfmu's binary loads this module: that crashes the host
     if __package__:
         from .tank_model import INPUT_SPECS, OUTPUT_SPECS, SPECS, GasTank, TankParameters
@@ -38,7 +43,7 @@ except Exception as _exc:
 TIME_TOLERANCE = 1e-9
 
 
-class FeedTank(Fmi2Slave):
+class FeedTank(FrontChannel, Fmi2Slave):
     """Ideal-gas tank of fixed volume, adiabatic discharge through A_eff (module docstring)."""
 
     author = "poppet-valve-fmu"

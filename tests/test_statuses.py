@@ -236,47 +236,77 @@ def _with_slave_state(data, change):
     (lambda s: s["model"].update(direction=7), "state direction = 7 must be -1, 0 or +1"),
     (lambda s: s["model"].update(t=math.nan), "state t = nan s is not finite"),
     (lambda s: s["parameters"].update(m=-1.0), "m = -1.0 kg is outside the allowed range"),
+    (lambda s: s["parameters"].update(m="1.5"), "the state's parameters 'm' = '1.5' is not a"),
     (lambda s: s["inputs"].update(p_command=math.nan), "p_command = nan Pa is outside"),
+    (lambda s: s.update(command_set=1), "the state's 'command_set' is a int"),
     (lambda s: s.update(version=99), "not a state of this FMU build"),
+    (lambda s: s.update(build="valve_fmu_000000000000"), "not a state of this FMU build"),
+    (lambda s: s.pop("inputs"), "the state has no 'inputs'"),
 ])
-def test_a_state_that_cannot_be_restored_is_an_error(valve_fmu, change, expected):
+def test_a_state_that_cannot_be_restored_is_refused_when_deserialized(valve_fmu, change,
+                                                                      expected):
+    from fmpy.fmi1 import FMICallException
     with FmuInstance(valve_fmu) as fmu:
         assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
         assert fmu.do_step(0.0, 1e-2) == "OK"
         good = serialized(fmu)
         assert fmu.do_step(1e-2, 1e-2) == "OK"
         x = fmu.get("x")
-        bad = fmu.deserialize(_with_slave_state(good, change))  # the header is this FMU's
-        assert fmu.set_state(bad) == "ERROR"
-        assert expected in errors(fmu)[-1] and "the FMU kept its previous state" in errors(fmu)[-1]
-        assert fmu.get("x") == x  # the previous state
+        with pytest.raises(FMICallException) as refused:  # the header is this FMU's
+            fmu.deserialize(_with_slave_state(good, change))
+        assert refused.value.status == 3  # fmi2Error: no state is made
+        assert expected in errors(fmu)[-1] and "no state is made" in errors(fmu)[-1]
+        assert fmu.get("x") == x  # nothing changed
         assert in_error_state(fmu)
         assert fmu.set_state(fmu.deserialize(good)) == "OK"  # a valid state leads on
         assert fmu.do_step(1e-2, 1e-2) == "OK" and fmu.get("x") == x
 
 
+def test_set_fmu_state_keeps_its_own_checks():
+    """fmi2SetFMUstate checks the state again (the slave's _set_fmu_state): a state that was
+    not deserialized here, or was changed after, is refused and the previous state kept."""
+    from poppet_valve import PoppetValve  # the source tree's adapter, outside any FMU
+    slave = PoppetValve(instance_name="unit")
+    slave.exit_initialization_mode()
+    good = slave._get_fmu_state()
+    bad = json.loads(json.dumps(good))
+    bad["model"]["x"] = 1.0
+    slave.log_queue.clear()
+    slave._set_fmu_state(bad)
+    [message] = [m.msg for m in slave.log_queue]
+    assert "state x = 1.0 m is outside" in message and "kept its previous state" in message
+    assert slave._get_fmu_state() == good
+    assert "invalid" in PoppetValve._fmu_state_from_bytes(json.dumps(bad).encode())
+    assert PoppetValve._fmu_state_from_bytes(json.dumps(good).encode()) == good
+
+
 @pytest.mark.parametrize("how, expected", [
     ("other GUID", "belongs to the FMU with GUID \"not-this-one\""),
     ("not a state", "are not a serialized state of this FMU"),
-    ("unreadable", "the serialized FMU state is not readable"),
+    ("not JSON", "the serialized FMU state is not readable"),
+    ("a JSON list", "the serialized FMU state cannot be restored: not an FMU state (list)"),
+    ("cut short", "the serialized FMU state is not readable"),
+    ("trailing bytes", "the serialized FMU state is not readable"),
+    ("damaged header", "the header of the state is damaged"),
 ])
-def test_a_serialized_state_of_another_fmu_is_refused(valve_fmu, how, expected):
+def test_a_serialized_state_that_is_not_one_of_this_fmu_is_refused(valve_fmu, how, expected):
     from fmpy.fmi1 import FMICallException
     with FmuInstance(valve_fmu) as fmu:
         assert fmu.initialize() == "OK"
         good = serialized(fmu)
         header = len(bundle.STATE_HEADER_TEXT) + 4
-        if how == "other GUID":
-            data = good[:header] + b"not-this-one".ljust(64, b"\0") + good[header + 64:]
-        elif how == "not a state":
-            data = b"{}" * 100
-        else:
-            data = good[:bundle.STATE_HEADER_SIZE] + b"{not json"
-        if how == "unreadable":  # the header is fine: the slave finds out at fmi2SetFMUstate
-            assert fmu.set_state(fmu.deserialize(data)) == "ERROR"
-        else:
-            with pytest.raises(FMICallException):
-                fmu.deserialize(data)
+        payload = good[bundle.STATE_HEADER_SIZE:]
+        data = {"other GUID": good[:header] + b"not-this-one".ljust(64, b"\0") +
+                              good[header + 64:],
+                "not a state": b"{}" * 100,
+                "not JSON": good[:bundle.STATE_HEADER_SIZE] + b"{not json",
+                "a JSON list": good[:bundle.STATE_HEADER_SIZE] + b"[1, 2, 3]",
+                "cut short": good[:-20],
+                "trailing bytes": good + b"{}",
+                "damaged header": good[:bundle.STATE_HEADER_SIZE - 8] + b"\xff" * 8 + payload,
+                }[how]
+        with pytest.raises(FMICallException):
+            fmu.deserialize(data)
         assert expected in errors(fmu)[-1]
         assert in_error_state(fmu)
 
@@ -292,6 +322,128 @@ def test_a_state_restores_the_fmi_state_it_was_taken_in(valve_fmu):
         assert fmu.do_step(1e-3, 1e-3) == "ERROR"  # instantiated again: no step yet
         assert "not allowed in the state 'instantiated'" in errors(fmu)[-1]
         fmu.free_state(early)
+
+
+def test_a_buffer_of_the_wrong_size_is_refused_at_serialize(valve_fmu):
+    from ctypes import byref, c_size_t, create_string_buffer
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize() == "OK"
+        state = fmu.get_state()
+        slave, size = fmu.slave, c_size_t()
+        slave.fmi2SerializedFMUstateSize(slave.component, state, byref(size))
+        size = size.value
+        buffer = create_string_buffer(size)
+        assert fmu.call("fmi2SerializeFMUstate", slave.component, state, buffer,
+                        size - 1) == "ERROR"
+        assert f"size = {size - 1}, expected {size}" in errors(fmu)[-1]
+        assert in_error_state(fmu)
+
+
+def test_a_state_this_fmu_did_not_make_is_refused(valve_fmu):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
+        assert fmu.do_step(0.0, 1e-3) == "OK"
+        x = fmu.get("x")
+        assert fmu.call("fmi2SetFMUstate", fmu.slave.component, None) == "ERROR"
+        assert "not a state of this FMU" in errors(fmu)[-1]
+        assert fmu.get("x") == x and in_error_state(fmu)
+
+
+# --- strings, pointers, statuses, capabilities ----------------------------------------------
+def test_a_string_value_that_is_not_utf8_is_an_error_and_reset_leads_on(valve_fmu):
+    from fmpy.fmi2 import fmi2String, fmi2ValueReference
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize() == "OK"
+        vr, value = (fmi2ValueReference * 1)(0), (fmi2String * 1)(b"caf\xe9")
+        assert fmu.call("fmi2SetString", fmu.slave.component, vr, 1, value) == "ERROR"
+        assert "value[0] (valueReference 0) is not UTF-8 (byte 3 is 0xE9)" in errors(fmu)[-1]
+        assert in_error_state(fmu)
+        assert recovers_by_reset(fmu)
+
+
+def test_a_log_category_of_any_bytes_is_an_error(valve_fmu):
+    from fmpy.fmi2 import fmi2String
+    with FmuInstance(valve_fmu) as fmu:
+        categories = (fmi2String * 1)(b"log\xffEvents%s")
+        assert fmu.call("fmi2SetDebugLogging", fmu.slave.component, 1, 1, categories) == "ERROR"
+        assert 'unknown log category "log\\xFFEvents%s"' in errors(fmu)[-1]
+        assert recovers_by_reset(fmu)
+
+
+@pytest.mark.parametrize("function", ["fmi2GetReal", "fmi2SetReal", "fmi2GetFMUstate"])
+def test_a_null_pointer_is_an_error(valve_fmu, function):
+    from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize() == "OK"
+        component = fmu.slave.component
+        args = {"fmi2GetReal": (component, None, 1, (fmi2Real * 1)()),
+                "fmi2SetReal": (component, (fmi2ValueReference * 1)(0), 1, None),
+                "fmi2GetFMUstate": (component, None)}[function]
+        assert fmu.call(function, *args) == "ERROR"
+        assert "is NULL" in errors(fmu)[-1]
+        assert in_error_state(fmu)
+
+
+@pytest.mark.parametrize("start, stop, expected", [
+    (math.nan, None, "startTime = nan s is not finite"),
+    (math.inf, None, "startTime = inf s is not finite"),
+    (1.0, 0.5, "stopTime = 0.5 s is before startTime = 1 s"),
+])
+def test_a_start_that_is_not_finite_or_a_stop_before_it_is_an_error(valve_fmu, start, stop,
+                                                                    expected):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.call("setupExperiment", None, start, stop) == "ERROR"
+        assert expected in errors(fmu)[-1]
+        assert recovers_by_reset(fmu)
+
+
+def test_a_status_the_fmu_does_not_have_is_discarded_and_nothing_changes(valve_fmu):
+    from ctypes import byref, c_char_p, c_double, c_int
+    from fmpy.fmi2 import fmi2DoStepStatus, fmi2LastSuccessfulTime, fmi2PendingStatus
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
+        assert fmu.do_step(0.0, 1e-3) == "OK"
+        component = fmu.slave.component
+        for function, kind, value in (("fmi2GetStatus", fmi2DoStepStatus, c_int()),
+                                      ("fmi2GetIntegerStatus", fmi2LastSuccessfulTime, c_int()),
+                                      ("fmi2GetStringStatus", fmi2PendingStatus, c_char_p()),
+                                      ("fmi2GetRealStatus", fmi2DoStepStatus, c_double()),
+                                      ("fmi2GetBooleanStatus", fmi2DoStepStatus, c_int())):
+            assert fmu.call(function, component, kind, byref(value)) == "DISCARD", function
+        assert fmu.do_step(1e-3, 1e-3) == "OK"  # nothing changed
+        assert fmu.slave.getRealStatus(fmi2LastSuccessfulTime) == 2e-3
+
+
+@pytest.mark.parametrize("function", ["fmi2GetDirectionalDerivative",
+                                      "fmi2SetRealInputDerivatives",
+                                      "fmi2GetRealOutputDerivatives"])
+def test_a_capability_the_fmu_does_not_declare_is_an_error(valve_fmu, function):
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize() == "OK"
+        fmu.messages.clear()
+        component = fmu.slave.component
+        args = (component, None, 0, None, 0, None, None) if "Directional" in function else (
+            component, None, 0, None, None)
+        assert fmu.call(function, *args) == "ERROR"
+        assert "is not supported" in errors(fmu)[-1]
+        assert in_error_state(fmu)
+
+
+def test_the_last_successful_time_follows_set_fmu_state_and_reset(valve_fmu):
+    from fmpy.fmi2 import fmi2LastSuccessfulTime
+    with FmuInstance(valve_fmu) as fmu:
+        assert fmu.initialize(p_command=HIGH_COMMAND) == "OK"
+        assert fmu.do_step(0.0, 1e-2) == "OK"
+        state = fmu.get_state()
+        data = fmu.serialize(state)
+        assert fmu.do_step(1e-2, 1e-2) == "OK"
+        assert fmu.set_state(state) == "OK"
+        assert fmu.slave.getRealStatus(fmi2LastSuccessfulTime) == 1e-2
+        assert fmu.reset() == "OK" and fmu.initialize(start_time=0.5) == "OK"
+        assert fmu.slave.getRealStatus(fmi2LastSuccessfulTime) == 0.5
+        assert fmu.set_state(fmu.deserialize(data)) == "OK"
+        assert fmu.slave.getRealStatus(fmi2LastSuccessfulTime) == 1e-2
+        fmu.free_state(state)
 
 
 # --- call sequences -----------------------------------------------------------------------

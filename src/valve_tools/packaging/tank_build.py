@@ -57,9 +57,10 @@ def build_tank_fmu(output_path="tank.fmu", validate=True, fmu_src=build.FMU_SRC)
                 archive.read("modelDescription.xml"), DEFAULT_EXPERIMENT,
                 tank_catalogue())
             pythonfmu_binary = archive.read(binary)
-        members = {"modelDescription.xml": description}
-        members.update(build.front_members(ET.fromstring(description).get("guid"), tmp,
-                                           pythonfmu_binary, TANK.slave_class))
+            members = {"modelDescription.xml": description}
+            members.update(build.front_members(ET.fromstring(description).get("guid"), tmp,
+                                               pythonfmu_binary, TANK.slave_class,
+                                               archive=archive))
         packed = tmp / "packed.fmu"
         build.repack(built, packed, members)
         with zipfile.ZipFile(packed) as archive:
