@@ -14,7 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from valve_tools.cli import report as report_cli
 from valve_tools.reporting import report
+from valve_tools.studies import provenance
 from valve_tools.running.fmu_run import simulate
 from valve_tools.figures.metrics import FULLY_OPEN, measure_opening
 from valve_tools.figures.reference import ALL_FIGURES, CASES
@@ -25,7 +27,7 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 @pytest.fixture(scope="module")
 def quick_report(valve_fmu, tmp_path_factory):
     folder = tmp_path_factory.mktemp("report") / "report"
-    assert report.main(["--fmu", str(valve_fmu), "--output", str(folder), "--quick"]) == 0
+    assert report_cli.main(["--fmu", str(valve_fmu), "--output", str(folder), "--quick"]) == 0
     return folder
 
 
@@ -151,8 +153,8 @@ def test_c_oil_and_the_cap_estimate_come_from_the_model(quick_report):
 
 def test_command_csv_deviation_is_given_at_and_between_its_samples(quick_report):
     data = json.loads((quick_report / "report.json").read_text(encoding="utf-8"))
-    curve = report.command_curve(data["calibration"])
-    times, pressures = report.read_csv(data["command_csv"])
+    curve = provenance.command_curve(data["calibration"])
+    times, pressures = provenance.read_csv(data["command_csv"])
     mid_t = 0.5 * (times[1:] + times[:-1])
     chord = 0.5 * (pressures[1:] + pressures[:-1])
     between = max(abs(p - curve(float(t))) for t, p in zip(mid_t, chord))

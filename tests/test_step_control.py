@@ -1,5 +1,5 @@
-"""The step control's accuracy study (``valve_tools.studies.step_control``,
-``docs/step-control.md``): the default tolerance is its choice, its document shows its
+"""The step control's accuracy study (``valve_tools.studies.step_control``, its document
+``docs/step-control.md`` from ``valve_tools.reporting.step_control``): the default tolerance is its choice, its document shows its
 figures, it can tell tolerances apart, and every case of its matrix meets the criteria at
 the default tolerance, reproducing the stored figures (one regression test per case; the
 whole matrix again, every communication step and h: ``pytest -m slow``). The issue's own
@@ -13,6 +13,7 @@ import sys
 import pytest
 
 from valve_model import DEFAULT_TOLERANCE, TOLERANCE_RANGE
+from valve_tools.reporting import step_control as doc
 from valve_tools.studies import step_control as sc
 
 
@@ -46,14 +47,14 @@ def test_the_default_tolerance_is_the_studys_choice(stored):
 
 
 def test_the_document_is_the_studys_figures_without_timings(stored):
-    assert sc.DOC.read_text(encoding="utf-8") == sc.markdown(stored)
-    assert "timings" not in stored and "wall" not in sc.DOC.read_text(encoding="utf-8")
+    assert doc.DOC.read_text(encoding="utf-8") == doc.markdown(stored)
+    assert "timings" not in stored and "wall" not in doc.DOC.read_text(encoding="utf-8")
 
 
 def test_the_readme_quotes_the_study(stored):
     from pathlib import Path
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
-    assert sc.readme_summary(stored) in readme
+    assert doc.readme_summary(stored) in readme
     assert "any\n  `h` stays stable" not in readme and "any h stays stable" not in readme
 
 

@@ -1,0 +1,41 @@
+"""The slave's side of its contract with the FMU's native front (fmu_src/native/valve_front.c).
+
+pythonfmu 0.7.0's binary hands the messages a slave logs to the host, and keeps a reference
+to the text of every one for the life of the process (its clearLogBuffer never releases
+what it reads from a message): about 273 B per message, whether the host has logging on or
+not. So a slave made for the front logs into a list of its own, ``front_messages``, of
+(status, category, text) tuples, which the front empties after every call into Python: it
+passes on what the host's categories ask for, drops the rest unread, and keeps nothing.
+
+The front gives pythonfmu instance names that begin with ``PREFIX``; such an instance puts
+itself into ``INSTANCES`` under that name, where the front takes it out at once (the slave
+module, named in ``resources/slavemodule.txt``, offers the dict as ``FRONT_INSTANCES``). Any
+other instance (pythonfmu's binary without the front: the Windows binary, a build without a
+C compiler) logs as pythonfmu does.
+
+Standard library and pythonfmu only: it is bundled into every FMU of this project.
+"""
+
+from pythonfmu.enums import Fmi2Status
+
+#: Instance names the native front gives pythonfmu (valve_front.c: PV_FRONT_PREFIX).
+PREFIX = "poppet-valve-front/"
+#: Instances made for the front, by name, until it takes them (valve_front.c: bind_slave).
+INSTANCES = {}
+
+
+class FrontChannel:
+    """Mixin before ``Fmi2Slave``: ``class Slave(FrontChannel, Fmi2Slave)``."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.front_messages = None  # [(status, category, text)] for the front, else None
+        if str(self.instance_name).startswith(PREFIX):
+            self.front_messages = []
+            INSTANCES[self.instance_name] = self
+
+    def log(self, msg, status=Fmi2Status.ok, category=None, debug=None):
+        """As ``Fmi2Slave.log``; under the front, into ``front_messages``."""
+        if self.front_messages is None:
+            return super().log(msg, status, category, debug)
+        self.front_messages.append((int(status), category, msg))
