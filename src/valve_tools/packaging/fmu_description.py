@@ -10,7 +10,7 @@ only. This module adds what an FMI 2.0 importer expects and ``fmpy validate`` ch
 - ``dependencies=""`` on the outputs (computed in doStep only: no direct feed-through);
 - a complete ``ModelStructure`` with ``InitialUnknowns`` (the outputs, and the calculated
   parameters with the parameters each depends on);
-- a ``DefaultExperiment``.
+- a ``DefaultExperiment`` (the valve's with the step control's default tolerance).
 
 The FMU's binaries never read ``modelDescription.xml``, so completing it after pythonfmu's
 build is safe (``valve_tools.packaging.build`` does it). Variables are matched by name, so the order in
@@ -50,6 +50,14 @@ GAS_UNITS = {
 }
 
 DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "1.0", "stepSize": "0.0001"}
+
+
+def valve_default_experiment():
+    """The valve's DefaultExperiment: with the step control's default tolerance, so that a
+    host that passes it on to fmi2SetupExperiment (fmpy does) gets the parameter's default
+    behaviour."""
+    from valve_model import DEFAULT_TOLERANCE
+    return dict(DEFAULT_EXPERIMENT, tolerance=repr(DEFAULT_TOLERANCE))
 
 #: The FMI 2.0 schema's order of the children of fmiModelDescription.
 _ORDER = ("ModelExchange", "CoSimulation", "UnitDefinitions", "TypeDefinitions",
@@ -156,7 +164,7 @@ def complete_model_description(xml_text, default_experiment=None, catalogue=None
         for old in root.findall(tag):
             root.remove(old)
     root.append(_unit_definitions(catalogue.units))
-    ET.SubElement(root, "DefaultExperiment", default_experiment or DEFAULT_EXPERIMENT)
+    ET.SubElement(root, "DefaultExperiment", default_experiment or valve_default_experiment())
 
     structure = ET.SubElement(root, "ModelStructure")
     outputs = [name for name, kind in causality.items() if kind == "output"]

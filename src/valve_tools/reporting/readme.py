@@ -84,11 +84,16 @@ def table2_deviations(figures):
 
 
 def model_facts(params=None):
-    """The facts computed from the model alone (fast): name -> text."""
+    """The facts computed from the model alone (fast): name -> text. The step control's
+    paragraph comes from its accuracy study's stored figures (``valve-step-study``), which
+    ``tests/test_step_control.py`` checks are the model's."""
+    from valve_tools.reporting.step_control import readme_summary
+    from valve_tools.studies.step_control import stored
     params = params or ValveParameters.reference()
     return {"suction_limit": suction_limit(params), "oil_closing": oil_closing_time(params),
             "crack_resolution_1e-5": crack_resolution(params, 1e-5),
-            "crack_resolution_1e-4": crack_resolution(params, 1e-4)}
+            "crack_resolution_1e-4": crack_resolution(params, 1e-4),
+            "step_control": readme_summary(stored())}
 
 
 def fmu_facts(fmu):
