@@ -116,7 +116,7 @@ EVENTS = "logEvents"
 #: contract this relies on: while the model rests under held inputs, no output depends on
 #: time, and setting a variable to the value it has changes nothing.
 REST = "valveFrontRest"
-_STATE_VERSION = 3
+_STATE_VERSION = 4
 #: Relative tolerance on a doStep's start time against the FMU's time.
 TIME_TOLERANCE = 1e-9
 
@@ -392,7 +392,7 @@ class PoppetValve(FrontChannel, Fmi2Slave):
                                      f"t = {now!r} s (use fmi2SetFMUstate to go back)")
         p_upstream = inputs["p_upstream"]
         p_command = inputs["p_command"] if self._command_set else _REFERENCE_COMMAND
-        n_events, steady = len(model.events), model.rests_under(p_command, p_upstream)
+        n_events, steady = model.event_count, model.rests_under(p_command, p_upstream)
         try:  # at rest under unchanged inputs this costs no integration (ValveModel.advance)
             moved = model.advance(current_time + step_size, p_command, p_upstream)
         except Exception as exc:  # the model state is unchanged (ValveModel.advance)
@@ -402,8 +402,8 @@ class PoppetValve(FrontChannel, Fmi2Slave):
         if moved or held != self._held:  # the outputs change: computed again when read
             self._held, self._readout = held, None
         if moved:
-            if len(model.events) != n_events:
-                self._log_events(n_events)
+            if model.event_count != n_events:
+                self._log_events()
             if self._pending and model.phase == SEATED:
                 self._apply_pending()
         if steady:  # a second step at rest under the same inputs: the front may step alone
@@ -439,9 +439,8 @@ class PoppetValve(FrontChannel, Fmi2Slave):
         return (f"doStep at t = {current_time!r} s refused: an input was refused and no valid "
                 f"value has been set since ({why})")
 
-    def _log_events(self, first):
-        model = self._model
-        for time, name, velocity in model.events[first:]:
+    def _log_events(self):
+        for time, name, velocity in self._model.journal:  # this step's events
             self.log(f"t = {time:.9g} s: {EVENT_DESCRIPTIONS[name]} (velocity just before "
                      f"{velocity:.6g} m/s)", Fmi2Status.ok, EVENTS)
 

@@ -413,6 +413,54 @@ def test_time_does_not_drift_over_many_steps():
         assert moving.t == t_end
 
 
+def _cycles(model, n, t=0.0):
+    """n open-and-close cycles under held commands (each: 6 events); the end time."""
+    for _ in range(n):
+        model.advance(t + 0.3, P_OPEN, P_UP)
+        model.advance(t + 0.4, P_AMB, P_UP)
+        t += 0.4
+    return t
+
+
+def test_the_event_history_is_bounded_and_the_accounts_are_whole():
+    """Memory does not grow with the events: the model keeps the latest EVENT_HISTORY
+    events and, per event name, its count and its first and last occurrence. Outputs,
+    state and figures are those of a model that kept every event, and a restored state
+    goes on as the run it came from."""
+    import json
+    from valve_model.motion import EVENT_HISTORY
+    bounded, full = ValveModel(), ValveModel(event_history=None)
+    sizes = []
+    for model in (bounded, full):
+        t = _cycles(model, 6)  # 36 events: the history is full
+        sizes.append(len(json.dumps(model.get_state())))
+        _cycles(model, 6, t)
+    assert full.event_count == bounded.event_count == len(full.events) == 72
+    assert list(bounded.events) == list(full.events)[-EVENT_HISTORY:]
+    every = list(full.events)
+    for name in set(names(full)):
+        mine = [e for e in every if e[1] == name]
+        assert bounded.counts[name] == len(mine) == 12
+        assert bounded.first[name] == mine[0][::2] and bounded.last[name] == mine[-1][::2]
+        assert bounded.event_time(name) == mine[0][0]
+        assert bounded.event_velocity(name) == mine[0][2]
+    assert bounded.readout(P_AMB, P_UP) == full.readout(P_AMB, P_UP)
+    assert bounded.openings == 12 and bounded.last_opening == full.last_opening
+    # the state no longer grows with the events (it did, by about 40 B an event)
+    assert len(json.dumps(bounded.get_state())) <= sizes[0] + 100
+    assert len(json.dumps(full.get_state())) > sizes[1] + 40 * 36
+    restored = ValveModel()
+    restored.set_state(bounded.get_state())
+    assert restored.get_state() == bounded.get_state()
+    for model in (restored, full):
+        _cycles(model, 1, 4.8)
+    assert restored.readout(P_OPEN, P_UP) == full.readout(P_OPEN, P_UP)
+    assert list(restored.events) == list(full.events)[-EVENT_HISTORY:]
+    assert restored.journal == list(full.events)[-3:]  # the last advance: the closing
+    with pytest.raises(ValueError, match="event_history"):
+        ValveModel(event_history=0)
+
+
 # =====================================================================================
 # 5. Seated, crack, held at full stroke, leaving it
 # =====================================================================================
@@ -423,14 +471,14 @@ def test_stays_seated_below_crack(p_command):
     for t in (1e-3, 0.1, 0.1 + 1e-9, 2.0):
         model.advance(t, p_command, P_UP)
         assert (model.x, model.v, model.direction, model.phase) == (0.0, 0.0, 0, SEATED)
-    assert model.events == []
+    assert not model.events and not model.counts
 
 
 def test_stays_seated_under_a_rise_that_ends_below_crack():
     rise = FirstOrderRise(p_supply=P_AMB + CRACK_PRESSURE_GAUGE - 5.0, tau=0.05)
     model = ValveModel()
     model.advance(1.0, rise, P_UP)
-    assert (model.x, model.v, model.phase, model.events) == (0.0, 0.0, SEATED, [])
+    assert (model.x, model.v, model.phase, list(model.events)) == (0.0, 0.0, SEATED, [])
 
 
 def test_just_above_crack_it_moves_and_stops_where_friction_holds_it():
@@ -542,10 +590,11 @@ SHIFT = T_MOVING - 0.07
 ])
 def test_bad_pressure_raises_naming_it_and_keeps_state(kwargs, quantity):
     model = _moving_model()
-    before = model.get_state()
+    before, journal = model.get_state(), list(model.journal)
     with pytest.raises(ValueError, match=quantity):
         model.advance(0.085 + SHIFT, **kwargs)
-    assert model.get_state() == before
+    assert model.get_state() == before  # the events and their accounts too
+    assert model.journal == journal and model.event_count == 1  # left_seat, not oil_reached
 
 
 def test_bad_history_inside_the_interval_is_rejected_while_seated():
@@ -553,7 +602,8 @@ def test_bad_history_inside_the_interval_is_rejected_while_seated():
     nan_inside = lambda t: float("nan") if 0.01 < t < 0.02 else P_AMB  # noqa: E731
     with pytest.raises(ValueError, match="p_command"):
         model.advance(0.03, nan_inside, P_UP)
-    assert (model.t, model.x, model.v, model.events) == (0.0, 0.0, 0.0, [])
+    assert (model.t, model.x, model.v, list(model.events)) == (0.0, 0.0, 0.0, [])
+    assert not model.counts and not model.journal
 
 
 @pytest.mark.parametrize("t_end", [T_MOVING - 1e-6, 0.0, -1.0, float("nan"), float("inf")])
@@ -888,4 +938,4 @@ def test_the_one_step_shortcut_is_the_loop_to_the_bit(monkeypatch):
         runs.append((states, list(model.step_counts)))
     assert runs[0] == runs[1]
     assert sum(used) > 300  # the shortcut did the work where it could
-    assert {"left_seat", "oil_reached", "seated"} <= set(names(model))
+    assert {"left_seat", "oil_reached", "seated"} <= set(model.counts)

@@ -52,7 +52,7 @@ def command_of(history):
 
 def held_run(params, command, stop, step):
     """The plain model as an FMI master drives it: inputs held over each step."""
-    model, rows, t = ValveModel(params), [], 0.0
+    model, rows, t = ValveModel(params, event_history=None), [], 0.0
     n = int(math.ceil(stop / step))
     for k in range(n):
         t0 = k * step
@@ -101,7 +101,7 @@ def test_a_valve_below_its_crack_pressure_never_moves(design, below, step):
     crack = params.p_ambient + params.crack_pressure_gauge(UPSTREAM)
     model, rows = held_run(params, lambda t: params.p_ambient + below * (crack - params.p_ambient),
                            0.3, step)
-    assert all(r["x"] == 0.0 and r["phase"] == 0 for r in rows) and model.events == []
+    assert all(r["x"] == 0.0 and r["phase"] == 0 for r in rows) and model.event_count == 0
 
 
 @settings(max_examples=10, **SETTINGS)
@@ -114,7 +114,7 @@ def test_the_energy_balances(design, history):
     dt = 1e-5
     params = REFERENCE.with_changes(h=1e-5, **design)
     command, stop = command_of(history)
-    model, x0, t = ValveModel(params), 0.0, 0.0
+    model, x0, t = ValveModel(params, event_history=None), 0.0, 0.0
     drive_work = dissipated = 0.0
     previous = model.readout(command(0.0), UPSTREAM)
     scale = 0.0
@@ -154,7 +154,7 @@ class Oscillating:
 
 def function_run(params, command, stop, step, **numerics):
     """The plain model given the command as a function of time, read every ``step``."""
-    model, rows = ValveModel(params.with_changes(**numerics)), []
+    model, rows = ValveModel(params.with_changes(**numerics), event_history=None), []
     for k in range(int(math.ceil(stop / step))):
         model.advance(k * step + step, command, UPSTREAM)
         rows.append(model.readout(command(model.t), UPSTREAM))
@@ -241,17 +241,21 @@ def test_splitting_a_step_in_two_changes_nothing(design, history, split):
     where one RK4 step is shortened. In the air phase that changes nothing but round-off;
     in the stiff oil phase the cap sets each step from the state, so the split moves the
     grid, and the results differ by the integrator's error there: about 1e-9 relative,
-    held here to 1e-7. (At the default h = 2e-3 s, longer than the halves of a 2e-3 s
-    step, they agree to the integrator's error instead: tests/test_fmu.py.)"""
+    held here to 1e-7 of the scale the step control judges them on, max(|x|, x_floor) and
+    max(|v|, v_floor) (an oil switch within the first micrometre leaves x of a few 1e-5 m,
+    where 1e-7 of x itself is below the integrator's error). (At the default h = 2e-3 s,
+    longer than the halves of a 2e-3 s step, they agree to the integrator's error instead:
+    tests/test_fmu.py.)"""
     step = 2e-3
     params = REFERENCE.with_changes(h=2e-5, **design)
     command, stop = command_of(history)
-    whole, halves = ValveModel(params), ValveModel(params)
+    whole = ValveModel(params, event_history=None)
+    halves = ValveModel(params, event_history=None)
     for k in range(int(math.ceil(stop / step))):
         t0, p_c = k * step, command(k * step)
         whole.advance(t0 + step, p_c, UPSTREAM)
         halves.advance(t0 + split * step, p_c, UPSTREAM)
         halves.advance(t0 + step, p_c, UPSTREAM)
-        assert halves.x == pytest.approx(whole.x, rel=1e-7, abs=1e-12)
-        assert halves.v == pytest.approx(whole.v, rel=1e-7, abs=1e-9)
+        assert halves.x == pytest.approx(whole.x, rel=1e-7, abs=1e-7 * params.x_floor)
+        assert halves.v == pytest.approx(whole.v, rel=1e-7, abs=1e-7 * params.v_floor)
     assert [e[1] for e in halves.events] == [e[1] for e in whole.events]

@@ -39,6 +39,7 @@ Standard library only: this module is bundled into the FMU.
 """
 
 import math
+from collections import deque
 
 from .integrator import (ERROR_EXPONENT, GROWTH_MAX, RK4_DISC_LIMIT, RK4_REAL_LIMIT, SAFETY,
                          SHRINK_MIN, find_root, rk4_embedded_step, rk4_step, step_factor)
@@ -50,7 +51,8 @@ _COMMAND, _UPSTREAM = INPUT_SPECS["p_command"], INPUT_SPECS["p_upstream"]
 PHASE_NAMES = {SEATED: "seated", AIR_PHASE: "air-controlled", OIL_PHASE: "oil-controlled",
                FULLY_OPEN: "fully open"}
 
-# Event names recorded in ValveModel.events as (time s, name, velocity just before, m/s).
+# Event names, recorded as (time s, name, velocity just before, m/s): counted with their
+# first and last occurrence in ValveModel.accounts, the latest kept in ValveModel.events.
 LEFT_SEAT, OIL_REACHED, FULL_STROKE = "left_seat", "oil_reached", "full_stroke"
 SEAT_REACHED, LEFT_FULL_STROKE, STOPPED, STARTED, AIR_REGION = (
     "seated", "left_full_stroke", "stopped", "started", "air_region")
@@ -98,6 +100,11 @@ MIN_STEP = 1e-12
 #: Indices of ``ValveModel.step_counts``: accepted steps with air (0) or liquid layer 1-3
 #: at the orifice, and rejected steps.
 REJECTED = 4
+#: How many of the latest events ``ValveModel.events`` keeps by default. What the outputs,
+#: the FMU state and the tooling read is in the accounts (each event name's count, first
+#: and last occurrence), which do not grow with the number of events; the history is for
+#: diagnostics, and the events of one ``advance`` are logged from ``ValveModel.journal``.
+EVENT_HISTORY = 32
 
 
 def _acceleration(drive, force, k, c, friction, suction, inv_m):
@@ -161,11 +168,16 @@ def _finite(value, label, unit):
     return number
 
 
+_STATE_KEYS = {"t", "x", "v", "direction", "x_max", "step", "events", "accounts",
+               "opening_since", "last_opening"}
+
+
 def _checked_state(state, x_stroke):
-    """(t, x, v, direction, x_max, step, events) of a ``get_state`` dict, or ValueError."""
+    """(t, x, v, direction, x_max, step, events, accounts, opening_since, last_opening) of
+    a ``get_state`` dict, or ValueError."""
     if not isinstance(state, dict):
         raise ValueError(f"state must be a dict, not {type(state).__name__}")
-    missing = {"t", "x", "v", "direction", "x_max", "step", "events"} - set(state)
+    missing = _STATE_KEYS - set(state)
     if missing:
         raise ValueError(f"state lacks {sorted(missing)}")
     t, x = _finite(state["t"], "state t", "s"), _finite(state["x"], "state x", "m")
@@ -183,20 +195,56 @@ def _checked_state(state, x_stroke):
         raise ValueError(f"state direction = {direction!r} must be -1, 0 or +1")
     if (direction == 0 and v != 0.0) or v * direction < 0.0:
         raise ValueError(f"state v = {v!r} m/s does not match direction = {direction}")
+    accounts = _checked_accounts(state["accounts"], t)
     events = state["events"]
     if not isinstance(events, list):
         raise ValueError(f"state events = {events!r} must be a list")
-    restored = []
+    restored, previous = [], -math.inf
     for event in events:
         if not (isinstance(event, (list, tuple)) and len(event) == 3
                 and event[1] in EVENT_NAMES):
             raise ValueError(f"state event {event!r} is not (time, known name, velocity)")
         e_t = _finite(event[0], f"state {event[1]} time", "s")
         e_v = _finite(event[2], f"state {event[1]} velocity", "m/s")
-        if e_t > t:
-            raise ValueError(f"state event {event!r} lies after the state's time t = {t!r} s")
+        account = accounts.get(event[1])
+        if account is None or not account[1] <= e_t <= account[3] or e_t < previous:
+            raise ValueError(f"state event {event!r} is not within the accounts of "
+                             f"{event[1]!r} or not in time order")
+        previous = e_t
         restored.append((e_t, event[1], e_v))
-    return t, x, v, direction, x_max, step, restored
+    since, last = state["opening_since"], state["last_opening"]
+    if since is not None:
+        since, crack = _finite(since, "state opening_since", "s"), accounts.get(LEFT_SEAT)
+        if crack is None or since != crack[3]:
+            raise ValueError(f"state opening_since = {since!r} s is not the last crack")
+    if last is not None:
+        last = _finite(last, "state last_opening", "s")
+        if last < 0.0 or FULL_STROKE not in accounts:
+            raise ValueError(f"state last_opening = {last!r} s without an arrival at full "
+                             f"stroke before it")
+    return t, x, v, direction, x_max, step, restored, accounts, since, last
+
+
+def _checked_accounts(accounts, t):
+    """{name: (count, first time, its velocity, last time, its velocity)} of a state's
+    accounts, every time at most the state's time t, or ValueError."""
+    if not isinstance(accounts, dict):
+        raise ValueError(f"state accounts = {accounts!r} must be a dict")
+    out = {}
+    for name, entry in accounts.items():
+        if name not in EVENT_NAMES:
+            raise ValueError(f"state accounts name an unknown event {name!r}")
+        if not (isinstance(entry, (list, tuple)) and len(entry) == 5
+                and type(entry[0]) is int and entry[0] >= 1):
+            raise ValueError(f"state accounts of {name!r} = {entry!r} are not (count >= 1, "
+                             f"first time, velocity, last time, velocity)")
+        first, v_first, last, v_last = (_finite(value, f"state {name} account", "")
+                                        for value in entry[1:])
+        if not first <= last <= t or (entry[0] == 1 and (first, v_first) != (last, v_last)):
+            raise ValueError(f"state accounts of {name!r} = {entry!r} do not fit together "
+                             f"or lie after the state's time t = {t!r} s")
+        out[name] = (entry[0], first, v_first, last, v_last)
+    return out
 
 
 class ValveModel:
@@ -221,17 +269,27 @@ class ValveModel:
     False
     """
 
-    def __init__(self, params=None, t0=0.0, tolerance=None):
+    def __init__(self, params=None, t0=0.0, tolerance=None, event_history=EVENT_HISTORY):
         self.t = float(t0)
         self.x = 0.0          # m, displacement from the seat
         self.v = 0.0          # m/s, upward positive
         self.direction = 0    # 0 at rest, +1 opening, -1 closing
         self.x_max = 0.0      # m, largest displacement since the poppet last left the seat
-        self.events = []      # [(time s, event name, velocity just before the event m/s)]
+        #: The latest ``event_history`` events (time s, event name, velocity just before
+        #: the event m/s), oldest first; all of them where ``event_history`` is None (for
+        #: tooling that compares whole runs: memory then grows with the events).
+        if event_history is not None and not (type(event_history) is int
+                                              and event_history >= 1):
+            raise ValueError(f"event_history = {event_history!r} must be a positive "
+                             f"integer or None")
+        self.events = deque(maxlen=event_history)
+        #: The events recorded by the latest ``advance`` that recorded any (what the FMU
+        #: logs), and how many events this instance has recorded (diagnostics).
+        self.journal, self.event_count = [], 0
         #: RK4 steps taken by this instance: accepted with air (0) or liquid layer 1-3 at
         #: the orifice, and rejected (``REJECTED``); diagnostics, not part of the state.
         self.step_counts = [0, 0, 0, 0, 0]
-        self._account_from_events()
+        self._clear_accounts()
         if tolerance is not None:
             tolerance = _finite(tolerance, "tolerance", "")
             lo, hi = TOLERANCE_RANGE
@@ -305,59 +363,77 @@ class ValveModel:
         return self.x / self.params.x_stroke
 
     def get_state(self):
+        """The state as plain data (JSON): its size does not grow with the events."""
         return {"t": self.t, "x": self.x, "v": self.v, "direction": self.direction,
                 "x_max": self.x_max, "step": self.step,
-                "events": [list(e) for e in self.events]}
+                "events": [list(e) for e in self.events],
+                "accounts": {name: [self.counts[name], *self.first[name], *self.last[name]]
+                             for name in self.counts},
+                "opening_since": self.opening_since, "last_opening": self.last_opening}
 
     def set_state(self, state):
         """Restore a state from ``get_state`` after checking it (ValueError naming the field).
 
         The state must be one this model can be in: finite, x within [0, x_stroke], x_max
         within [x, x_stroke], direction -1, 0 or +1 and consistent with the sign of v (0 at
-        rest), the step control's next step positive, events of known names. On error
-        nothing changes.
+        rest), the step control's next step positive, events of known names within their
+        accounts, none after t. On error nothing changes. Of a longer history than this
+        model keeps, the latest events are kept.
         """
-        checked = _checked_state(state, self.params.x_stroke)
-        (self.t, self.x, self.v, self.direction, self.x_max, self.step,
-         self.events) = checked
-        self._account_from_events()
+        (self.t, self.x, self.v, self.direction, self.x_max, self.step, events, accounts,
+         self.opening_since, self.last_opening) = _checked_state(state, self.params.x_stroke)
+        self.events.clear()
+        self.events.extend(events)
+        self.counts = {name: entry[0] for name, entry in accounts.items()}
+        self.first = {name: entry[1:3] for name, entry in accounts.items()}
+        self.last = {name: entry[3:] for name, entry in accounts.items()}
+        self._latest = max((entry[3] for entry in accounts.values()), default=None)
+        self.journal = []
         self._rests_under = self._fsal = None
 
-    # --- what happened: the latest of each event, counted -------------------------------
-    def _account(self, t, name, velocity):
-        self.last[name] = (t, velocity)
-        if name == LEFT_SEAT:
-            self.openings += 1
-            self.opening_since = t
-        elif name == FULL_STROKE and self.opening_since is not None:
-            self.last_opening = t - self.opening_since  # the first arrival after the crack
-            self.opening_since = None
-
-    def _account_from_events(self):
+    # --- what happened: each event counted, its first and last kept ---------------------
+    def _clear_accounts(self):
+        self.counts = {}           # event name -> how many times it happened
+        self.first = {}            # event name -> (time s, velocity just before m/s)
         self.last = {}             # event name -> (time s, velocity just before m/s)
-        self.openings = 0          # times the poppet left the seat
         self.opening_since = None  # crack instant of an opening not yet at full stroke
         self.last_opening = None   # s, duration of the last opening that reached full stroke
-        for event in self.events:
-            self._account(*event)
+        self._latest = None        # s, time of the latest event
 
     def _record(self, t, name, velocity):
-        self.events.append((t, name, velocity))
-        self._account(t, name, velocity)
+        """An event within ``advance``: journaled, and taken into the accounts when the
+        call succeeds (``_commit``); on an error it leaves no trace."""
+        self.journal.append((t, name, velocity))
+
+    def _commit(self, journal):
+        for t, name, velocity in journal:
+            self.events.append((t, name, velocity))
+            self.counts[name] = self.counts.get(name, 0) + 1
+            if name not in self.first:
+                self.first[name] = (t, velocity)
+            self.last[name] = (t, velocity)
+            if name == LEFT_SEAT:
+                self.opening_since = t
+            elif name == FULL_STROKE and self.opening_since is not None:
+                self.last_opening = t - self.opening_since  # the first arrival after the crack
+                self.opening_since = None
+        self.event_count += len(journal)
+        self._latest = journal[-1][0]
+
+    @property
+    def openings(self):
+        """How many times the poppet has left the seat."""
+        return self.counts.get(LEFT_SEAT, 0)
 
     def event_time(self, name):
         """Time of the first event called ``name``, or None."""
-        for time, event, _ in self.events:
-            if event == name:
-                return time
-        return None
+        first = self.first.get(name)
+        return None if first is None else first[0]
 
     def event_velocity(self, name):
         """Velocity (m/s) just before the first event called ``name`` (the arrival speed), or None."""
-        for _, event, velocity in self.events:
-            if event == name:
-                return velocity
-        return None
+        first = self.first.get(name)
+        return None if first is None else first[1]
 
     # --- forces -------------------------------------------------------------------------
     def driving_force(self, p_command, p_upstream):
@@ -465,18 +541,20 @@ class ValveModel:
                 pc(when), pu(when)
             driving_force = self.driving_force
             drive = lambda t: driving_force(pc(t), pu(t))  # noqa: E731
-        # ``_integrate`` changes the state only at its end; before, it only appends events,
-        # so their count is enough to roll back.
-        n_events = len(self.events)
+        # ``_integrate`` changes the state only at its end; before, it only journals
+        # events, which are committed if it succeeds.
+        journal, self.journal = self.journal, []
         self._rests_under = None
         try:
-            return self._integrate(t_end, drive, held)
+            moved = self._integrate(t_end, drive, held)
         except BaseException:
-            self._fsal = None
-            if len(self.events) != n_events:
-                del self.events[n_events:]
-                self._account_from_events()
+            self._fsal, self.journal = None, journal
             raise
+        if self.journal:
+            self._commit(self.journal)
+        else:
+            self.journal = journal
+        return moved
 
 
     def _continue(self, t_end, carry):
@@ -557,7 +635,7 @@ class ValveModel:
         """
         h, tol, x_floor, v_floor, two_omega, omega_step = self._control
         t, x, v, d = self.t, self.x, self.v, self.direction
-        x0, v0, d0, n_events = x, v, d, len(self.events)
+        x0, v0, d0, journal = x, v, d, self.journal
         x_max, proposal, counts = self.x_max, self.step, self.step_counts
         scale = abs(t_end)
         if scale < 1.0:
@@ -596,7 +674,7 @@ class ValveModel:
                     x_max = 0.0  # a new opening: the peak hold starts again
                 elif x >= x_stroke:
                     self._record(t, LEFT_FULL_STROKE, 0.0)
-                elif not (self.events and self.events[-1][0] == t):  # not after a reset
+                elif (journal[-1][0] if journal else self._latest) != t:  # not after a reset
                     self._record(t, STARTED, 0.0)
                 proposal, configured = h, False
                 continue
@@ -673,7 +751,7 @@ class ValveModel:
         self.t, self.x, self.v, self.direction = t_end, x, v, d  # no drift: t_end exactly
         self.x_max = x_max if x_max > x else x
         self.step = proposal
-        return x != x0 or v != v0 or d != d0 or len(self.events) != n_events
+        return x != x0 or v != v0 or d != d0 or bool(journal)
 
     def _setup(self, x, d, drive, held):
         """What the loop needs while moving in direction d from x until the next event:

@@ -54,8 +54,8 @@ def oil_closing_time(params, step=1e-4):
     while model.t < 0.6 - 1e-12:  # open, at the collar by 0.5 s
         t = model.t
         model.advance(t + step, 30e5 if t < 0.5 else params.p_ambient, 5e5)
-    times = {name: t for t, name, _ in model.events if t >= 0.5}
-    return f"{(times[AIR_REGION] - times[LEFT_FULL_STROKE]) * 1e3:.1f} ms"
+    left_oil, left_collar = model.last[AIR_REGION][0], model.last[LEFT_FULL_STROKE][0]
+    return f"{(left_oil - left_collar) * 1e3:.1f} ms"
 
 
 def crack_resolution(params, communication_step, calibration=None):

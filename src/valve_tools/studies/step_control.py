@@ -234,7 +234,7 @@ def run(config, **numerics):
         changes["h"] = config.h
     changes.update(numerics)
     params = ValveParameters.reference().with_changes(**changes)
-    model = ValveModel(params)
+    model = ValveModel(params, event_history=None)  # every event: whole runs compared
     grid = communication_grid(case.stop_time, config.comm_step).tolist()
     held = config.inputs == "held"
     times, xs, vs = [grid[0]], [model.x], [model.v]
@@ -269,7 +269,7 @@ def run(config, **numerics):
     wall = time.perf_counter() - started
     out = Run(time=times, x=xs, v=vs, events=[tuple(e) for e in model.events],
               openings=model.openings,
-              seatings=sum(1 for e in model.events if e[1] == SEAT_REACHED),
+              seatings=model.counts.get(SEAT_REACHED, 0),
               x_range=(min(xs), max(xs)), energy_created=created if held else None,
               work_scale=scale,
               steps=sum(model.step_counts[:REJECTED]), rejected=model.step_counts[REJECTED],
