@@ -2,7 +2,7 @@
 cycles, and over refused inputs and logged messages in one instance.
 
     .venv/bin/python benchmarks/fmu_memory.py --fmu valve.fmu [--cycles 1000]
-        [--refused 1000000] [--logged 100000] [--openings 500]
+        [--refused 1000000] [--logged 100000] [--openings 16667]
 
 Prints the growth of the process's resident set (VmRSS) from the end of the first cycle to
 the end of the last, for:
@@ -23,9 +23,10 @@ category switched off, the same number with it on, and ``--logged`` messages log
 logging on (a warning each: liquid inventory set while the poppet is open), with the time
 per call. Issue 13's target: 1e6 refused inputs and 1e5 logged messages grow the process by
 less than 1 MB. pythonfmu's binary kept about 273 B of every message. Last, ``--openings``
-open-and-close cycles with logging on (each logs its events): the model itself keeps every
-event of the valve (ValveModel.events, which its event outputs and its FMU state are made
-of), and this prints what that costs per event. Not a test: it prints figures.
+open-and-close cycles with logging on (each logs its 6 events; the default gives 1e5): the
+model keeps each event name's count, first and last occurrence and its latest 32 events
+(``ValveModel.counts``, ``first``, ``last``, ``events``; until issue 17 every event, about
+119 B each), and this prints what an event costs. Not a test: it prints figures.
 """
 
 import argparse
@@ -38,6 +39,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
+from valve_model.motion import EVENT_HISTORY  # noqa: E402
 from valve_tools.packaging import native  # noqa: E402
 
 NULL_FUNCTIONS = """fmi2GetTypesPlatform fmi2GetVersion fmi2SetDebugLogging fmi2Instantiate
@@ -242,9 +244,9 @@ def main(argv=None):
     parser.add_argument("--logged", type=int, default=100_000,
                         help="messages logged in one instance with logging on (default "
                              "%(default)s)")
-    parser.add_argument("--openings", type=int, default=500,
-                        help="open-and-close cycles whose valve events the model keeps "
-                             "(default %(default)s)")
+    parser.add_argument("--openings", type=int, default=16667,
+                        help="open-and-close cycles, 6 logged valve events each "
+                             "(default %(default)s: 1e5 events)")
     args = parser.parse_args(argv)
     from fmpy import read_model_description
     vr = {v.name: v.valueReference
@@ -276,8 +278,8 @@ def main(argv=None):
     per_event = events_kb * 1024 / max(events, 1)
     print(f"  the model's own event history: {events:,d} events logged over {args.openings} "
           f"openings grew it by {events_kb / 1024:.2f} MB, {per_event:.0f} B per event "
-          f"({per_event * 1e5 / 2**20:.1f} MB per 1e5 events; ValveModel.events keeps "
-          f"every event)")
+          f"({per_event * 1e5 / 2**20:.1f} MB per 1e5 events; the model keeps counts, first "
+          f"and last of each event and the latest {EVENT_HISTORY})")
 
 
 if __name__ == "__main__":
