@@ -239,9 +239,12 @@ def _ln_cosh(z):
     (4e-3, 1e-6, 0.02),       # the reference orifice (c_oil ~ 7.8e5 N s2/m2): stiff start
 ])
 def test_oil_phase_matches_quadratic_damping_closed_form(d_orifice, h, t_check):
-    """m x'' + c x'^2 = F: v = sqrt(F/c) tanh(t sqrt(F c)/m), x = m/c ln cosh(...)."""
+    """m x'' + c x'^2 = F: v = sqrt(F/c) tanh(t sqrt(F c)/m), x = m/c ln cosh(...), with
+    c from Eq. (8) written out here from the diameters (not the model's c_oil)."""
     p = reference().with_changes(k=0.0, x_air=0.0, d_orifice=d_orifice, h=h)
-    c = p.c_oil
+    a_piston, a_stem = math.pi / 4 * p.D_piston ** 2, math.pi / 4 * p.D_stem ** 2
+    a_piston1, a_or = a_piston - a_stem, math.pi / 4 * d_orifice ** 2
+    c = p.rho_oil * a_piston1 / 2 * ((a_piston - a_stem) / (p.C_d * a_or)) ** 2  # Eq. (8)
     force = net_force(p, P_OPEN)              # g and f folded in; k x_c = 0
     assert force > 0.0 and c > 0.0
     v_term, tau = math.sqrt(force / c), p.m / math.sqrt(force * c)
@@ -305,7 +308,7 @@ def test_position_stays_within_stroke_and_full_open_is_exact():
     p = reference()
     model = ValveModel(p)
     rise = reference_rise()
-    phases = []
+    phases, in_oil = [], 0
     t = 0.0
     for _ in range(1000):
         t += 4e-4
@@ -313,9 +316,11 @@ def test_position_stays_within_stroke_and_full_open_is_exact():
         assert 0.0 <= model.x <= p.x_stroke
         if model.event_time("oil_reached") is not None and model.event_time("seated") is None:
             assert model.x >= p.x_air
+            in_oil += 1
         if not phases or phases[-1] != model.phase:
             phases.append(model.phase)
     assert phases == [SEATED, AIR_PHASE, OIL_PHASE, FULLY_OPEN]
+    assert in_oil > 300  # the check above ran through the oil phase and at the collar
     assert model.x == p.x_stroke and model.v == 0.0
     # closing, through the oil and the air region down to the seat
     for _ in range(1000):
@@ -627,14 +632,21 @@ def test_end_time_before_now_raises_and_keeps_state(t_end):
     ({"h": 0.0}, "h"),
     ({"x_stroke": 0.0}, "x_stroke"),
     ({"d_orifice": 0.0}, "d_orifice"),
-    ({"A_stem": reference().A_piston}, "A_stem"),      # == A_piston
-    ({"A_stem": 0.01}, "A_stem"),                      # > A_piston
-    ({"A_piston1": 0.009}, "A_piston1"),               # > A_piston
-    ({"no_such_thing": 1.0}, "no_such_thing"),
+    # the geometry, set through the diameters (the areas are calculated, never set):
+    # A_stem == A_piston (no annulus A_piston1 left), A_stem > A_piston, and a negative
+    # stem area (A_piston1 > A_piston)
+    ({"D_stem": reference().D_piston}, r"D_stem = .* must be smaller than D_piston"),
+    ({"D_stem": 1.5 * reference().D_piston}, r"D_stem = .* must be smaller than D_piston"),
+    ({"D_stem": -1e-3}, r"D_stem = -0.001 m is outside the allowed range"),
+    ({"no_such_thing": 1.0}, r"unknown parameter\(s\) \['no_such_thing'\]"),
+    # the areas themselves are not parameters: setting one is refused as unknown
+    ({"A_stem": 1e-3}, r"unknown parameter\(s\) \['A_stem'\]"),
+    ({"A_piston1": 1e-3}, r"unknown parameter\(s\) \['A_piston1'\]"),
 ])
 def test_bad_parameters_raise_naming_them(changes, quantity):
     with pytest.raises(ValueError, match=quantity):
         reference().with_changes(**changes)
+
 
 
 def test_bad_command_curve_raises():

@@ -128,9 +128,10 @@ def test_step_study_and_order_are_reported(quick_report):
     assert "oil-phase step cap" in markdown.lower()
     # RK4: the air phase alone must show order 4 clearly; the duration about 4
     assert study["order_switch"] == pytest.approx(4.0, abs=0.3)
-    if study["order"] is not None:
-        assert study["order"] == pytest.approx(4.0, abs=1.0)
-        assert f"{study['order']:.2f}" in markdown
+    # the duration's order, from the asymptotic triples (None would mean there are none)
+    assert study["order"] is not None, study
+    assert study["order"] == pytest.approx(4.0, abs=1.0)
+    assert f"{study['order']:.2f}" in markdown
 
 
 def test_c_oil_and_the_cap_estimate_come_from_the_model(quick_report):
