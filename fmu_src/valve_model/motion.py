@@ -629,7 +629,10 @@ class ValveModel:
         starts. A step is accepted if its error estimate is within the tolerance, if it is
         within the stable step at its end state, and if x moved in the direction of
         motion; else it is redone shorter (``integrator.step_factor``, or the stable step
-        at the end), down to MIN_STEP (``StepSizeError``). The next proposal follows from
+        at the end), down to MIN_STEP (``StepSizeError``), except where only x moved
+        against the motion: then the speed is so small that the force reverses it within
+        MIN_STEP, and the poppet stops where it is (a creep of 1e-15 m/s at the crack
+        pressure, vented). The next proposal follows from
         the accepted step's error; it starts again from ``h`` when the poppet breaks away
         from rest.
         """
@@ -712,7 +715,7 @@ class ValveModel:
                 step = remaining
             elif step < shortest:
                 self._too_short(t, x, v, step, math.nan, stable, shortest)
-            rejected = False
+            rejected = reverses = False
             while True:
                 x1, v1, a1, err_x, err_v = rk4_embedded_step(accel, t, x, v, step, a0)
                 err = _error(x, x1, v * d, v1 * d, err_x, err_v, tol, x_floor, v_floor)
@@ -729,8 +732,17 @@ class ValveModel:
                 if retry >= step:  # within tolerance, but x moved against the motion
                     retry = 0.5 * step
                 if retry < shortest:
+                    if err <= 1.0 and step <= end_stable:
+                        # only x against the motion, down to the floor: the speed is so
+                        # small that the force reverses it within MIN_STEP, where it is
+                        reverses = True
+                        break
                     self._too_short(t, x, v, retry, err, end_stable, shortest)
                 step, rejected, cut = retry, True, False
+            if reverses:  # stopped at once: at rest, the net force decides what follows
+                self._record(t, STOPPED, v)
+                v, d, configured = 0.0, 0, False
+                continue
             counts[n] += 1
             factor = step_factor(err, rejected)
             if not cut:
