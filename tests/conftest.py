@@ -1,15 +1,54 @@
-"""Shared fixtures: the valve FMU, built once per test session (or $VALVE_FMU)."""
+"""Shared fixtures and rules: the valve FMU, built once per test session (or $VALVE_FMU);
+in CI nothing is skipped in silence; hypothesis's profile for mutation testing."""
 
 import os
 import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import Phase, settings
 
 ROOT = Path(__file__).resolve().parents[1]
 for folder in (ROOT / "src", ROOT / "fmu_src"):  # without `pip install -e .`
     if str(folder) not in sys.path:
         sys.path.insert(0, str(folder))
+
+#: benchmarks/mutation.py runs the tests against mutants: hypothesis then stops at the first
+#: failing example (no shrinking, which can take minutes) and keeps no database.
+settings.register_profile("mutation", phases=[Phase.explicit, Phase.reuse, Phase.generate],
+                          database=None)
+if os.environ.get("VALVE_MUTATION_RUN"):
+    settings.load_profile("mutation")
+
+
+def in_ci():
+    """CI runs with CI=true (.ci/run exports it)."""
+    return os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """In CI a skip is a failure: a missing prerequisite (a Debian package, a test extra)
+    must fail the run, not hide the tests that need it. Outside CI it stays a skip."""
+    outcome = yield
+    report = outcome.get_result()
+    if in_ci() and report.skipped and not hasattr(report, "wasxfail"):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else report.longrepr
+        report.outcome = "failed"
+        report.longrepr = (f"skipped in CI (CI=true), where every prerequisite must be "
+                           f"installed (.ci/run installs them): {reason}")
+
+
+def pytest_collection_modifyitems(config, items):
+    """In a mutation run (VALVE_MUTATION_RUN), tests that run the FMU are left out: the FMU
+    bundles its own copy of the model, which no mutant reaches, so they would kill every
+    mutant for the wrong reason."""
+    if not os.environ.get("VALVE_MUTATION_RUN"):
+        return
+    kept = [item for item in items if "valve_fmu" not in getattr(item, "fixturenames", ())]
+    if len(kept) != len(items):
+        config.hook.pytest_deselected(items=[i for i in items if i not in kept])
+        items[:] = kept
 
 
 @pytest.fixture(scope="session")
