@@ -13,11 +13,12 @@ for folder in (ROOT / "src", ROOT / "fmu_src"):  # without `pip install -e .`
     if str(folder) not in sys.path:
         sys.path.insert(0, str(folder))
 
-#: benchmarks/mutation.py runs the tests against mutants: hypothesis then stops at the first
-#: failing example (no shrinking, which can take minutes) and keeps no database.
+#: benchmarks/mutation.py runs the tests against mutants and seeded bugs: hypothesis then
+#: stops at the first failing example (no shrinking, which can take minutes) and keeps no
+#: database.
 settings.register_profile("mutation", phases=[Phase.explicit, Phase.reuse, Phase.generate],
                           database=None)
-if os.environ.get("VALVE_MUTATION_RUN"):
+if os.environ.get("VALVE_MUTATION_RUN") or os.environ.get("VALVE_SEEDED_RUN"):
     settings.load_profile("mutation")
 
 

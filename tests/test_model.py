@@ -171,6 +171,38 @@ def test_find_root_reaches_round_off_and_returns_the_event_side():
     assert f(root) <= 0.0                     # on the f_hi (< 0) side of the bracket
 
 
+@pytest.mark.parametrize("func, lo, hi, most", [
+    (lambda z: math.cos(z) - z, 0.0, 1.0, 10),      # takes 7
+    (lambda z: z ** 3 - 0.001, 0.0, 1.0, 20),       # flat near its root: 16
+    (lambda z: math.exp(20.0 * z) - 2.0, 0.0, 1.0, 40),  # strongly convex: 33
+    (lambda z: 0.3 - z, 0.0, 1.0, 3),               # linear: one secant step, 2
+])
+def test_find_root_is_the_illinois_method_not_a_bisection(func, lo, hi, most):
+    """Illinois (regula falsi that halves the value kept twice on one side) converges
+    superlinearly: the evaluations it takes to reach round-off (the present counts and a
+    margin), against 50-56 of a bisection here. Both ends of the final bracket enclose the root to round-off."""
+    calls = []
+
+    def counted(z):
+        calls.append(z)
+        return func(z)
+
+    root = find_root(counted, lo, hi, func(lo), func(hi))
+    assert len(calls) <= most, len(calls)
+    assert all(lo < z < hi for z in calls)  # never outside the bracket
+    assert func(root) == 0.0 or (func(root) > 0.0) == (func(hi) > 0.0)
+    below = root - 8.0 * math.ulp(root)
+    assert func(below) == 0.0 or (func(below) > 0.0) == (func(lo) > 0.0)
+
+
+def test_find_root_stops_at_xtol_and_at_an_exact_zero():
+    calls = []
+    root = find_root(lambda z: calls.append(z) or z - 0.3, 0.0, 1.0, -0.3, 0.7, xtol=1.0)
+    assert root == 1.0 and calls == []  # the bracket is within xtol: no evaluation
+    assert find_root(lambda z: z - 0.5, 0.0, 1.0, -0.5, 0.5) == 0.5  # hits the root
+    assert find_root(lambda z: z, -1.0, 0.0, -1.0, 0.0) == 0.0  # f_hi = 0: hi is the root
+
+
 # =====================================================================================
 # 2. Closed-form air phase (c = 0): m x'' + k x = F, x = F/k (1 - cos w t)
 # =====================================================================================

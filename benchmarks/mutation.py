@@ -1,0 +1,317 @@
+"""Mutation testing of the physics and the slave (issue 17), outside CI's run.
+
+    .venv/bin/python -m pip install -e '.[mutation]'            # mutmut, once
+    .venv/bin/python benchmarks/mutation.py [--jobs 2] [--part mutmut|seeded|both]
+
+Two parts, written together to ``docs/mutation-testing.md`` (from
+``benchmarks/templates/mutation-testing.md.j2``):
+
+1. **mutmut** (3.x) mutates every function of ``fmu_src/valve_model/`` and of the slave
+   (``fmu_src/poppet_valve.py``, ``fmu_src/front_channel.py``): numbers, operators,
+   comparisons, names, keywords, arguments, assignments (not the text of strings: messages,
+   which the status tests check through the FMU). For each mutant it runs the tests of a
+   fast subset (``MUTATION_TESTS``) that reach the mutated function, fastest first, and
+   stops at the first failure. The tests that run the FMU are left out (its bundled model
+   is never mutated), and hypothesis does not shrink (tests/conftest.py). A survivor must
+   be killed by a test or listed in ``EQUIVALENT`` with its reason: the script exits 1
+   while any is unexplained.
+2. **Seeded bugs** (``SEEDED``): wrong physics written by hand, each applied to a copy of
+   the repository (its FMU built from that copy), on which the properties and the
+   derivation tests run: every property must fail on at least one.
+
+It runs in ``--work`` (default ``build/mutation``, not tracked). Not a test: it takes
+about an hour and a half on 2 cores (the document gives the time of its last run).
+"""
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "mutation-testing.md"
+TEMPLATE = Path(__file__).resolve().parent / "templates" / "mutation-testing.md.j2"
+
+#: What is mutated: the model package and the slave, as mutmut sees them in its src/.
+MUTATED = {"valve_model": ROOT / "fmu_src" / "valve_model",
+           "poppet_valve.py": ROOT / "fmu_src" / "poppet_valve.py",
+           "front_channel.py": ROOT / "fmu_src" / "front_channel.py"}
+#: The fast subset: closed forms, hand derivations, invariants, properties, the slave in
+#: this process (about 30 s together; the FMU's tests are left out by tests/conftest.py).
+MUTATION_TESTS = ("test_model.py", "test_derivations.py", "test_plant.py",
+                  "test_properties.py", "test_slave.py")
+#: String mutations change messages and names only: checked through the FMU elsewhere.
+DISABLED_MUTATIONS = ("string.wrap", "string.lower", "string.upper", "string.method.swap")
+
+#: Survivors that no test can kill, by (function, line removed, line added), with why.
+EQUIVALENT = {}
+
+
+@dataclass(frozen=True)
+class Seeded:
+    """A bug written by hand: ``old`` replaced by ``new`` in ``path`` (relative to ROOT)."""
+
+    name: str
+    path: str
+    old: str
+    new: str
+    what: str
+
+
+MOTION, PARAMETERS, INTEGRATOR, SLAVE = ("fmu_src/valve_model/motion.py",
+                                         "fmu_src/valve_model/parameters.py",
+                                         "fmu_src/valve_model/integrator.py",
+                                         "fmu_src/poppet_valve.py")
+SEEDED = (
+    Seeded("eq8_factor", PARAMETERS, "return 0.5 * rho_oil * A_piston1", "return 0.25 * rho_oil * A_piston1",
+           "Eq. (8) with 1/4 for 1/2"),
+    Seeded("damping_plus_10", MOTION, "self._dampings = tuple(c for _, c in layers)",
+           "self._dampings = tuple(1.1 * c for _, c in layers)", "the damping 10 % too strong"),
+    Seeded("rk4_weights", INTEGRATOR, "x1 = x0 + (k1x + 2.0 * (k2x + k3x) + k4x) * h / 6.0",
+           "x1 = x0 + (k1x + k2x + k3x + k4x) * h / 6.0",
+           "RK4's weights as printed in Eq. (15), (K1 + K2 + K3 + K4) / 6"),
+    Seeded("stage_time", INTEGRATOR, "k4v = accel(t0 + h, xe, ve)",
+           "k4v = accel(t0 + half, xe, ve)", "the fourth stage at t0 + h/2"),
+    Seeded("no_friction", MOTION, "k, c, f * d,\n", "k, c, 0.0 * d,\n",
+           "no O-ring friction in the motion"),
+    Seeded("friction_plus_20", MOTION, "k, c, f * d,\n", "k, c, 1.2 * f * d,\n",
+           "the friction 20 % too strong in the motion"),
+    Seeded("friction_sign", MOTION, "k, c, f * d,\n", "k, c, -f * d,\n",
+           "the friction pushing the motion"),
+    Seeded("gravity_sign", MOTION, "(p.A_piston, p.A_poppet, p.p_ambient, p.m * p.g,",
+           "(p.A_piston, p.A_poppet, p.p_ambient, -p.m * p.g,", "the weight pulling up"),
+    Seeded("switch_late", MOTION, "self._boundaries = tuple(x for x, _ in layers)",
+           "self._boundaries = tuple(x + 1e-3 for x, _ in layers)",
+           "the liquid reaching the orifice 1 mm late"),
+    Seeded("no_velocity_reset", MOTION, "            x, v, d = bound, 0.0, 0\n            self._record(t, OIL_REACHED, v_e)",
+           "            x, v = bound, v_e\n            self._record(t, OIL_REACHED, v_e)",
+           "no velocity reset where the oil reaches the orifice"),
+    Seeded("layer_reset", MOTION, "            x, v = bound, v_e\n            self._record(t, LAYER_REACHED, v_e)",
+           "            x, v, d = bound, 0.0, 0\n            self._record(t, LAYER_REACHED, v_e)",
+           "a velocity reset where a further liquid layer reaches the orifice (issue 17's "
+           "survivor)"),
+    Seeded("closing_pushes", MOTION, "            damping = c * vv * abs(vv)\n            if damping < -suction:",
+           "            damping = c * vv * vv\n            if damping < -suction:",
+           "the liquid drawn back pushing the poppet down (a non-dissipative closing)"),
+    Seeded("no_cavitation_limit", MOTION, "            if damping < -suction:\n                damping = -suction\n",
+           "            if False:\n                damping = -suction\n",
+           "closing without the cavitation limit on the suction"),
+    Seeded("oil_pressure_unlimited", MOTION, "if d < 0 and damping < -self._cavitation:",
+           "if False and damping < -self._cavitation:",
+           "the oil pressure output without the cavitation limit"),
+    Seeded("last_step_not_cut", MOTION, "            if cut:\n                step = remaining\n", "",
+           "the last step of an interval not shortened to end on it"),
+    Seeded("no_error_estimate", INTEGRATOR, "return x1, v1, k5v, (w4 * k4x + w5 * k5x) * h, (w4 * k4v + w5 * k5v) * h",
+           "return x1, v1, k5v, 0.0, 0.0", "the step control without its error estimate"),
+    Seeded("command_not_taken", SLAVE, "                self._command_set = True  # from now on",
+           "                pass  # from now on",
+           "the slave keeps applying the reference history after the host set p_command"),
+)
+#: The tests each seeded bug is run against: every property, and the derivations.
+SEEDED_TESTS = ("tests/test_properties.py", "tests/test_derivations.py")
+
+
+def _copy_tree(source, target, ignore=()):
+    shutil.copytree(source, target, ignore=shutil.ignore_patterns(
+        "__pycache__", "*.pyc", ".hypothesis", *ignore))
+
+
+# --- part 1: mutmut ----------------------------------------------------------------------------
+PYPROJECT = """[tool.mutmut]
+source_paths = ["src"]
+also_copy = []
+pytest_add_cli_args = ["-p", "no:cacheprovider", "-p", "no:randomly"]
+pytest_add_cli_args_test_selection = [{tests}]
+disable_mutation_types = [{disabled}]
+timeout_multiplier = 1.0
+timeout_constant = 5.0
+
+[tool.pytest.ini_options]
+testpaths = ["tests"]
+markers = ["slow: long runs"]
+addopts = "-m 'not slow'"
+"""
+
+
+def stage(work):
+    """The layout mutmut expects: src/ (the mutated code), tests/ (the subset)."""
+    if work.exists():
+        shutil.rmtree(work)
+    (work / "src").mkdir(parents=True)
+    for name, source in MUTATED.items():
+        if source.is_dir():
+            _copy_tree(source, work / "src" / name)
+        else:
+            shutil.copy2(source, work / "src" / name)
+    (work / "tests").mkdir()
+    for name in ("conftest.py",) + MUTATION_TESTS:
+        shutil.copy2(ROOT / "tests" / name, work / "tests" / name)
+    tests = ", ".join(f'"tests/{name}"' for name in MUTATION_TESTS)
+    disabled = ", ".join(f'"{name}"' for name in DISABLED_MUTATIONS)
+    (work / "pyproject.toml").write_text(PYPROJECT.format(tests=tests, disabled=disabled))
+
+
+def _mutmut(work, *args, **kwargs):
+    env = dict(os.environ, VALVE_MUTATION_RUN="1")
+    env.pop("CI", None)
+    return subprocess.run([sys.executable, "-m", "mutmut", *args], cwd=work, env=env,
+                          text=True, **kwargs)
+
+
+def run_mutmut(work, jobs):
+    """Run mutmut in ``work``; (results {mutant: status}, seconds)."""
+    stage(work)
+    started = time.perf_counter()
+    with open(work / "mutmut-run.log", "w", encoding="utf-8") as log:
+        proc = _mutmut(work, "run", "--max-children", str(jobs), stdout=log,
+                       stderr=subprocess.STDOUT)
+    seconds = time.perf_counter() - started
+    if proc.returncode != 0:
+        raise SystemExit(f"mutmut run failed ({proc.returncode}): see {work}/mutmut-run.log")
+    return results(work), seconds
+
+
+def results(work):
+    proc = _mutmut(work, "results", "--all", "true", capture_output=True, check=True)
+    out = {}
+    for line in proc.stdout.splitlines():
+        match = re.match(r"\s+(\S+): (.+)$", line)
+        if match:
+            out[match.group(1)] = match.group(2).strip()
+    return out
+
+
+def diff_of(work, mutant):
+    """(function, line removed, line added, the diff) of a mutant."""
+    text = _mutmut(work, "show", mutant, capture_output=True, check=True).stdout
+    removed = [l[1:].strip() for l in text.splitlines()
+               if l.startswith("-") and not l.startswith("---")]
+    added = [l[1:].strip() for l in text.splitlines()
+             if l.startswith("+") and not l.startswith("+++")]
+    function = mutant.rsplit("__mutmut_", 1)[0]
+    body = "\n".join(l for l in text.splitlines()[1:] if not l.startswith("#"))
+    return function, " / ".join(removed), " / ".join(added), body.strip()
+
+
+COLUMNS = ("mutants", "killed", "timeout", "killed or timeout", "survived", "no tests",
+           "other")
+
+
+def summary(statuses):
+    """Counts by module and in all: mutants, killed, timed out (a mutant that makes the
+    tests run past their time limit, counted as killed), survived, reached by no test."""
+    by_file = {}
+    for mutant, status in statuses.items():
+        module = re.split(r"\.x(?:ǁ|_)", mutant)[0]
+        row = by_file.setdefault(module, dict.fromkeys(COLUMNS, 0))
+        row["mutants"] += 1
+        row[status if status in COLUMNS else "other"] += 1
+        if status in ("killed", "timeout"):
+            row["killed or timeout"] += 1
+    total = {k: sum(r[k] for r in by_file.values()) for k in COLUMNS}
+    return dict(sorted(by_file.items())), total
+
+
+# --- part 2: seeded bugs -----------------------------------------------------------------------
+def run_seeded(work, jobs):
+    """Each seeded bug on a copy of the repository: {bug: {test: passed?}}, seconds."""
+    started = time.perf_counter()
+    outcome = {}
+    for bug in SEEDED:
+        copy = work / "seeded" / bug.name
+        if copy.exists():
+            shutil.rmtree(copy)
+        copy.mkdir(parents=True)
+        for part in ("fmu_src", "src", "tests", "examples"):
+            _copy_tree(ROOT / part, copy / part, ignore=("*.egg-info",))
+        for name in ("pyproject.toml", "build_fmu.py"):
+            shutil.copy2(ROOT / name, copy / name)
+        target = copy / bug.path
+        text = target.read_text(encoding="utf-8")
+        if text.count(bug.old) != 1:
+            raise SystemExit(f"seeded bug {bug.name}: its text is not found once in {bug.path}")
+        target.write_text(text.replace(bug.old, bug.new), encoding="utf-8")
+        report = copy / "report.json"
+        env = dict(os.environ, VALVE_SEEDED_RUN="1")
+        env.pop("CI", None)
+        env.pop("VALVE_FMU", None)
+        subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                        "--junitxml", str(report), *SEEDED_TESTS], cwd=copy, env=env,
+                       capture_output=True, text=True,
+                       timeout=1800)
+        outcome[bug.name] = _junit(report)
+        print(f"  {bug.name}: {sum(not ok for ok in outcome[bug.name].values())} of "
+              f"{len(outcome[bug.name])} tests fail", flush=True)
+    return outcome, time.perf_counter() - started
+
+
+def _junit(path):
+    import xml.etree.ElementTree as ET
+    out = {}
+    for case in ET.parse(path).getroot().iter("testcase"):
+        name = case.get("classname").split(".")[-1] + "::" + case.get("name")
+        out[name] = not any(child.tag in ("failure", "error") for child in case)
+    return out
+
+
+# --- the document ------------------------------------------------------------------------------
+def write(data):
+    import jinja2
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATE.parent)),
+                             keep_trailing_newline=True, trim_blocks=True, lstrip_blocks=True)
+    DOC.write_text(env.get_template(TEMPLATE.name).render(**data), encoding="utf-8")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
+    parser.add_argument("--jobs", type=int, default=2, help="mutants tested at once "
+                        "(default %(default)s)")
+    parser.add_argument("--part", choices=("mutmut", "seeded", "both"), default="both",
+                        help="which part to run; the other is kept from the last run's "
+                             "data in --work (default %(default)s)")
+    parser.add_argument("--work", type=Path, default=ROOT / "build" / "mutation",
+                        help="working folder, not tracked (default build/mutation)")
+    args = parser.parse_args(argv)
+    args.work.mkdir(parents=True, exist_ok=True)
+    data_file = args.work / "data.json"
+    data = json.loads(data_file.read_text()) if data_file.is_file() else {}
+    if args.part in ("mutmut", "both"):
+        statuses, seconds = run_mutmut(args.work / "mutmut", args.jobs)
+        survivors = []
+        for mutant, status in sorted(statuses.items()):
+            if status in ("killed", "timeout"):
+                continue
+            function, removed, added, body = diff_of(args.work / "mutmut", mutant)
+            reason = EQUIVALENT.get((function, removed, added))
+            survivors.append({"mutant": mutant, "status": status, "function": function,
+                              "removed": removed, "added": added, "diff": body,
+                              "reason": reason})
+        by_file, total = summary(statuses)
+        data["mutmut"] = {"by_file": by_file, "total": total, "survivors": survivors,
+                          "seconds": seconds, "jobs": args.jobs,
+                          "tests": list(MUTATION_TESTS),
+                          "disabled": list(DISABLED_MUTATIONS)}
+    if args.part in ("seeded", "both"):
+        outcome, seconds = run_seeded(args.work, args.jobs)
+        data["seeded"] = {"bugs": [dict(name=b.name, path=b.path, what=b.what, old=b.old,
+                                        new=b.new) for b in SEEDED],
+                          "outcome": outcome, "seconds": seconds}
+    data_file.write_text(json.dumps(data, indent=1))
+    if "mutmut" in data and "seeded" in data:
+        write(data)
+        print(f"wrote {DOC.relative_to(ROOT)}")
+    unexplained = [s for s in data.get("mutmut", {}).get("survivors", []) if not s["reason"]]
+    if unexplained:
+        print(f"{len(unexplained)} survivors are neither killed nor explained")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
