@@ -237,3 +237,18 @@ def test_null_span_reaches_the_first_bound():
     lo, hi = uncertainty.null_span(fit, direction)
     m = fit.theta[0]
     assert m * math.exp(lo) == pytest.approx(1.5) and m * math.exp(hi) == pytest.approx(15.0)
+
+
+def test_the_calibration_layer_imports_no_presentation():
+    """Computing below presenting: no module of ``valve_tools.calibration`` imports
+    ``valve_tools.reporting`` (the command and the documents live there)."""
+    import ast
+    from pathlib import Path
+
+    import valve_tools.calibration as package
+    for path in Path(package.__file__).parent.glob("*.py"):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            assert not any(n.startswith("valve_tools.reporting") for n in names), path.name

@@ -1,48 +1,40 @@
 """Identify what the paper leaves out, against everything it publishes from its simulation.
 
-``valve-calibrate`` fits each candidate family (``families``: the valve's mass, piston and
-stem plus one command-pressure history) to the published figures (``objective``: Tables 1,
-2, 4, Table 3's published rows and the "fairly constant" phase-2 rate), compares the
-families by BIC, and for the chosen one analyses identifiability and uncertainty
-(``uncertainty``), predicts the withheld part of Table 3 with ranges, traces the trade-off
-between the figures that still conflict, and writes:
+``run`` fits each candidate family (``families``: the valve's mass, piston and stem plus
+one command-pressure history) to the published figures (``objective``: Tables 1, 2, 4,
+Table 3's published rows and the "fairly constant" phase-2 rate), compares the families by
+BIC, and for the chosen one analyses identifiability and uncertainty (``uncertainty``),
+predicts the withheld part of Table 3 with ranges and traces the trade-off between the
+figures that still conflict. It returns plain data; ``calibration_record`` turns it into
+the JSON stored as ``fmu_src/valve_model/reference_calibration.json`` (the model's and the
+FMU's defaults, with the reference command-pressure history ``command_pressure`` read by
+``valve_model.command.reference_history``), and ``write_command_csv`` writes that history
+for ``fmpy simulate --input-file`` (``examples/reference_command_pressure.csv``; columns
+time, p_command, p_upstream; absolute Pa).
 
-- ``fmu_src/valve_model/reference_calibration.json``: the identified values (the model's and
-  the FMU's defaults) and the reference command-pressure history (``command_pressure``,
-  read by ``valve_model.command.reference_history``), with the comparison, the
-  uncertainty and the predictions;
-- ``examples/reference_command_pressure.csv``: that history for ``fmpy simulate
-  --input-file`` (columns time, p_command, p_upstream; absolute Pa);
-- ``docs/calibration-results.md`` and the plots in ``docs/img/`` (``calibration_report``).
+The console command ``valve-calibrate`` (``valve_tools.reporting.calibration_cli``) runs
+this, writes those files and renders ``docs/calibration-results.md`` with its plots.
 
 Deterministic: fixed start points, a seeded bootstrap, cached evaluations. Both cores are
-used (a ``multiprocessing`` pool of ``--workers`` processes evaluates the Jacobian's
+used (a ``multiprocessing`` pool of ``workers`` processes evaluates the Jacobian's
 columns and the profiles' points).
 """
 
-import argparse
 import csv
-import json
 import math
 import sys
 import time
 from multiprocessing import Pool
-from pathlib import Path
 
 import numpy as np
 
 from valve_model import STANDARD_UPSTREAM_PRESSURE
-from valve_model.command import reference_history
-from valve_model.parameters import CALIBRATION_FILE, load_calibration
 
 from valve_tools.calibration import families, identify, lp_bound, objective, plausibility, uncertainty
 from valve_tools.running.fmu_run import REFERENCE_CSV
 from valve_tools.figures.reference import TABLE_3, TABLE_3_WITHHELD
 
-REPO = Path(__file__).resolve().parents[3]
 EXAMPLE_CSV = REFERENCE_CSV
-RESULTS_MD = REPO / "docs" / "calibration-results.md"
-IMG = REPO / "docs" / "img"
 INTERNAL_STEP = families.CALIBRATION_STEP  # s, the RK4 step of the calibration's runs
 
 #: Fixed start points per family (SI, in the order of ``families.unknowns``): where
@@ -235,45 +227,59 @@ def write_command_csv(history, path, stop_time=1.5, step=1e-3, times=None):
             writer.writerow([repr(t), repr(float(history(t))), f"{STANDARD_UPSTREAM_PRESSURE:.1f}"])
 
 
-def run(workers=2, log=_log, families_to_fit=families.FAMILIES, max_nfev=MAX_NFEV,
-        starts=None):
-    """Everything valve-calibrate computes, as a dict (no files written)."""
-    started = time.perf_counter()
-    timing = {}
-    with Pool(workers) as pool:
-        fits = {}
-        for family in families_to_fit:
-            t0 = time.perf_counter()
-            fits[family] = identify.fit(family, (starts or STARTS)[family], pool=pool,
-                                        max_nfev=max_nfev)
-            timing[f"fit {family}"] = time.perf_counter() - t0
-            log(f"{family}: cost {fits[family].cost:.6g}, {fits[family].evaluations} "
-                f"evaluations, {timing[f'fit {family}']:.0f} s")
-        comparison = {}
-        for family, fit in fits.items():
-            chi2, aic, bic = information_criteria(fit)
-            comparison[family] = {"cost": fit.cost, "chi2": chi2, "aic": aic, "bic": bic,
-                                  "unknowns": fit.values, "on_bound": fit.on_bound(),
-                                  "figures": fit.figures, "residuals": fit.residuals.tolist(),
-                                  "evaluations": fit.evaluations, "message": fit.message,
-                                  "starts": fit.history}
-        chosen = min(fits, key=lambda f: comparison[f]["bic"])
-        fit = fits[chosen]
+def fit_families(pool, families_to_fit=families.FAMILIES, starts=None, max_nfev=MAX_NFEV,
+                 log=_log, timing=None):
+    """{family: identify.FitResult}: each family fitted from its start points (SI)."""
+    timing = {} if timing is None else timing
+    fits = {}
+    for family in families_to_fit:
         t0 = time.perf_counter()
-        evaluator = identify.Evaluator(chosen, fit.keys, pool)
-        prof = uncertainty.profiles(fit, evaluator)
-        timing["profiles"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        front, front_keys = pareto(fit, pool)
-        timing["pareto"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        preds = predictions(fit, pool, log)
-        timing["predictions"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        scan = null_scan(fit, evaluator, pool)
-        timing["unidentified combination"] = time.perf_counter() - t0
+        fits[family] = identify.fit(family, (starts or STARTS)[family], pool=pool,
+                                    max_nfev=max_nfev)
+        timing[f"fit {family}"] = time.perf_counter() - t0
+        log(f"{family}: cost {fits[family].cost:.6g}, {fits[family].evaluations} "
+            f"evaluations, {timing[f'fit {family}']:.0f} s")
+    return fits
+
+
+def compare_families(fits):
+    """({family: cost, chi2, AIC, BIC, unknowns, figures, ...}, the family of least BIC)."""
+    comparison = {}
+    for family, fit in fits.items():
+        chi2, aic, bic = information_criteria(fit)
+        comparison[family] = {"cost": fit.cost, "chi2": chi2, "aic": aic, "bic": bic,
+                              "unknowns": fit.values, "on_bound": fit.on_bound(),
+                              "figures": fit.figures, "residuals": fit.residuals.tolist(),
+                              "evaluations": fit.evaluations, "message": fit.message,
+                              "starts": fit.history}
+    return comparison, min(fits, key=lambda f: comparison[f]["bic"])
+
+
+def _timed(timing, name, function, *args):
     t0 = time.perf_counter()
-    J, sv, vt = uncertainty.sensitivity(fit)
+    out = function(*args)
+    timing[name] = time.perf_counter() - t0
+    return out
+
+
+def analyse_chosen(fit, pool, log=_log, timing=None):
+    """Profiles, Pareto front, withheld predictions and the free combination's scan of the
+    chosen fit (the full model at every point), as a dict."""
+    timing = {} if timing is None else timing
+    evaluator = identify.Evaluator(fit.family, fit.keys, pool)
+    prof = _timed(timing, "profiles", uncertainty.profiles, fit, evaluator)
+    front, front_keys = _timed(timing, "pareto", pareto, fit, pool)
+    preds = _timed(timing, "predictions", predictions, fit, pool, log)
+    scan = _timed(timing, "unidentified combination", null_scan, fit, evaluator, pool)
+    return {"profiles": prof, "pareto": front, "pareto_keys": front_keys,
+            "predictions": preds, "null_scan": scan}
+
+
+def uncertainty_summary(fit, profiles, scan):
+    """(uncertainty dict, bootstrap replicates of delta ln theta, misfit scale) of a fit:
+    singular values, verdicts, ranges of the unknowns (rounding, misfit, along the free
+    combination; SI), the profiles and the scan."""
+    _, sv, vt = uncertainty.sensitivity(fit)
     reps = uncertainty.bootstrap(fit)
     scale = uncertainty.misfit_scale(fit)
     unc = {
@@ -282,9 +288,15 @@ def run(workers=2, log=_log, families_to_fit=families.FAMILIES, max_nfev=MAX_NFE
         "verdicts": uncertainty.verdicts(fit), "misfit_scale": scale,
         "ranges_rounding": uncertainty.ranges(fit, reps),
         "ranges_misfit": uncertainty.ranges(fit, reps, scale=max(scale, 1.0)),
-        "profiles": prof, "bootstrap": {"replicates": uncertainty.N_BOOTSTRAP,
-                                        "seed": uncertainty.SEED},
+        "profiles": profiles, "bootstrap": {"replicates": uncertainty.N_BOOTSTRAP,
+                                            "seed": uncertainty.SEED},
     }
+    return unc, reps, scale
+
+
+def attach_prediction_ranges(preds, reps, scale, scan):
+    """Add to each prediction its ranges (fractions): rounding, misfit, along the free
+    combination (the scan's valid points) and all of them together."""
     for key, pred in preds.items():
         grad = np.array(pred["gradient_log"])
         pred["range_rounding"] = [pred["value"] + d for d in uncertainty.propagate(grad, reps)]
@@ -298,23 +310,62 @@ def run(workers=2, log=_log, families_to_fit=families.FAMILIES, max_nfev=MAX_NFE
                              - pred["value"]),
                          max(pred["range_misfit"][1], max(along) + pred["range_misfit"][1]
                              - pred["value"])]
-    unc["null_scan"] = [{k: v for k, v in p.items() if k != "figures"} for p in scan]
-    unc["null_direction"] = (uncertainty.null_directions(fit)[-1].tolist()
-                             if uncertainty.null_directions(fit).size else None)
-    unc["ranges_unidentified"] = {}
+
+
+def scan_summary(fit, scan):
+    """The free combination's scan for the record: its points (without figures), the
+    direction (ln theta) and each unknown's range over the valid points (SI)."""
+    null = uncertainty.null_directions(fit)
+    ranges = {}
     for j, u in enumerate(families.unknowns(fit.family)):
         values = [fit.theta[j]] + [p["theta"][j] for p in scan if p["valid"]]
-        unc["ranges_unidentified"][u.name] = [min(values), max(values)]
+        ranges[u.name] = [min(values), max(values)]
+    return {"null_scan": [{k: v for k, v in p.items() if k != "figures"} for p in scan],
+            "null_direction": null[-1].tolist() if null.size else None,
+            "ranges_unidentified": ranges}
+
+
+def plot_data(fits, chosen, candidate):
+    """What the plots need that takes the model to compute: each family's history (chosen
+    first as computed) and the chosen 4 mm run's event instants (s)."""
+    curves = []
+    for family, fit in fits.items():
+        cand = candidate if family == chosen else families.candidate(family, fit.theta)
+        curves.append((families.FAMILY_TITLES[family], family, cand.history, family == chosen))
+    per = objective.opening(candidate.params, candidate.history)
+    events = [("crack", per["t_open"]), ("oil reaches orifice", per["t_switch"]),
+              ("full stroke (4 mm)", per["t_full"])]
+    return {"curves": curves, "events": events,
+            "t_end": min(1.2, (per["t_full"] or 0.4) + 0.45)}
+
+
+def run(workers=2, log=_log, families_to_fit=families.FAMILIES, max_nfev=MAX_NFEV,
+        starts=None):
+    """Everything valve-calibrate computes, as a dict (no files written)."""
+    started = time.perf_counter()
+    timing = {}
+    with Pool(workers) as pool:
+        fits = fit_families(pool, families_to_fit, starts, max_nfev, log, timing)
+        comparison, chosen = compare_families(fits)
+        fit = fits[chosen]
+        analysis = analyse_chosen(fit, pool, log, timing)
+    t0 = time.perf_counter()
+    scan, preds = analysis["null_scan"], analysis["predictions"]
+    unc, reps, scale = uncertainty_summary(fit, analysis["profiles"], scan)
+    attach_prediction_ranges(preds, reps, scale, scan)
+    unc.update(scan_summary(fit, scan))
     lp_rows, lp_setting = lp_table(fit)
     timing["uncertainty and LP"] = time.perf_counter() - t0
     cand = families.candidate(chosen, fit.theta)
     plaus = {family: plausibility.check(families.candidate(family, f.theta).params)
              for family, f in fits.items()}
+    plots = plot_data(fits, chosen, cand)
     timing["total"] = time.perf_counter() - started
     return {"fits": fits, "comparison": comparison, "chosen": chosen, "candidate": cand,
-            "uncertainty": unc, "predictions": preds, "pareto": front, "pareto_keys": front_keys,
-            "pareto_nfev": PARETO_NFEV, "cost_threshold": cost_threshold(fit), "lp": lp_rows,
-            "lp_setting": lp_setting, "plausibility": plaus, "timing": timing}
+            "uncertainty": unc, "predictions": preds, "pareto": analysis["pareto"],
+            "pareto_keys": analysis["pareto_keys"], "pareto_nfev": PARETO_NFEV,
+            "cost_threshold": cost_threshold(fit), "lp": lp_rows, "lp_setting": lp_setting,
+            "plausibility": plaus, "plot_data": plots, "timing": timing}
 
 
 def calibration_record(result):
@@ -350,41 +401,3 @@ def calibration_record(result):
                              "Jacobian", "message": fit.message,
                    "evaluations": fit.evaluations, "cost": fit.cost},
     }
-
-
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--workers", type=int, default=2,
-                        help="processes evaluating the model (default %(default)s)")
-    parser.add_argument("--quiet", action="store_true")
-    parser.add_argument("--generic-starts", action="store_true",
-                        help="fit from the generic start points (GENERIC_STARTS) with up to "
-                             f"{identify.MAX_NFEV} evaluations each: how STARTS were found "
-                             "(about an hour)")
-    parser.add_argument("--csv-only", action="store_true",
-                        help="only rewrite the example CSV from the stored JSON")
-    args = parser.parse_args(argv)
-    log = (lambda _m: None) if args.quiet else _log
-    if args.csv_only:
-        cal = load_calibration()
-        history = reference_history(cal)
-        write_command_csv(history, EXAMPLE_CSV, times=getattr(history, "times", None))
-        return 0
-    from valve_tools.reporting import calibration_report
-    started = time.perf_counter()
-    if args.generic_starts:
-        result = run(args.workers, log, max_nfev=identify.MAX_NFEV, starts=GENERIC_STARTS)
-    else:
-        result = run(args.workers, log)
-    record = calibration_record(result)
-    Path(CALIBRATION_FILE).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
-    history = reference_history(record)
-    write_command_csv(history, EXAMPLE_CSV, times=getattr(history, "times", None))
-    calibration_report.write(result, record, RESULTS_MD, IMG)
-    log(f"valve-calibrate: {time.perf_counter() - started:.0f} s; timings "
-        + ", ".join(f"{k} {v:.0f} s" for k, v in result["timing"].items()))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

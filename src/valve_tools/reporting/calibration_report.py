@@ -1,21 +1,30 @@
-"""Write what ``calibrate.run`` found: ``docs/calibration-results.md`` and its plots.
+"""Render what ``calibrate.run`` found: ``docs/calibration-results.md`` and its plots.
 
-Formatting only: every number comes from the result of ``calibrate.run`` and the record
-written to ``reference_calibration.json``.
+Presentation only: every number comes from the result of ``calibrate.run`` and the record
+written to ``reference_calibration.json``. ``context`` formats them into the cells and
+phrases of the Jinja2 template ``templates/calibration-results.md.j2``, which holds the
+document's text; ``write_plots`` hands the data to ``calibration_plots``. Nothing here runs
+the model.
 """
 
 import math
 from pathlib import Path
 
+from jinja2 import Environment, PackageLoader, StrictUndefined
+
 from valve_model import CRACK_PRESSURE_GAUGE
 
-from valve_tools.reporting import calibration_plots
 from valve_tools.calibration import families, objective
 from valve_tools.figures.reference import TABLE_3, TABLE_3_WITHHELD
+from valve_tools.reporting import calibration_plots
 
 PLOTS = {"fig6": "calibration-fig6.png", "profiles": "calibration-profiles.png",
          "pareto": "calibration-pareto.png", "lp": "calibration-lp.png",
          "misfit": "calibration-misfit.png"}
+TEMPLATE = "calibration-results.md.j2"
+_ENVIRONMENT = Environment(loader=PackageLoader("valve_tools.reporting", "templates"),
+                           autoescape=False, undefined=StrictUndefined, trim_blocks=True,
+                           lstrip_blocks=True, keep_trailing_newline=True)
 
 
 def _fmt_value(target, value):
@@ -38,26 +47,18 @@ def _diff(target, value):
     return f"{100 * (value - target.value) / target.value:+.2f} %"
 
 
-def _table(header, rows):
-    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    out += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
-    return out
+def _span(pair):
+    return f"{100 * pair[0]:+.2f} to {100 * pair[1]:+.2f} %"
 
 
 def write_plots(result, img):
+    """The PNGs of ``PLOTS`` in the folder ``img`` (created if missing)."""
     img = Path(img)
     img.mkdir(parents=True, exist_ok=True)
     fits, chosen = result["fits"], result["chosen"]
-    curves = []
-    for family, fit in fits.items():
-        cand = result["candidate"] if family == chosen else families.candidate(family, fit.theta)
-        curves.append((families.FAMILY_TITLES[family], family, cand.history, family == chosen))
-    per = objective.opening(result["candidate"].params, result["candidate"].history)
-    events = [("crack", per["t_open"]), ("oil reaches orifice", per["t_switch"]),
-              ("full stroke (4 mm)", per["t_full"])]
-    t_end = min(1.2, (per["t_full"] or 0.4) + 0.45)
-    calibration_plots.histories_figure(curves, CRACK_PRESSURE_GAUGE, events,
-                                       img / PLOTS["fig6"], t_end)
+    plot = result["plot_data"]
+    calibration_plots.histories_figure(plot["curves"], CRACK_PRESSURE_GAUGE, plot["events"],
+                                       img / PLOTS["fig6"], plot["t_end"])
     fit = fits[chosen]
     calibration_plots.profiles_figure(result["uncertainty"]["profiles"],
                                       families.unknowns(chosen), fit.theta, fit.on_bound(),
@@ -75,37 +76,18 @@ def write_plots(result, img):
         img / PLOTS["misfit"])
 
 
-def write(result, record, path, img):
-    """Write the Markdown results and the plots."""
-    write_plots(result, img)
-    path = Path(path)
-    fits, chosen, comparison = result["fits"], result["chosen"], result["comparison"]
-    fit = fits[chosen]
-    unc = result["uncertainty"]
-    lines = ["# Calibration results", "",
-             "Written by `valve-calibrate` (`src/valve_tools/calibration/calibrate.py`); method and "
-             "reasoning in [calibration.md](calibration.md). Figures come from the plain model "
-             "(`valve_model`) with its exact event instants, the command-pressure history as a "
-             f"function of time and the internal step h = {record['internal_step']:g} s.", "",
-             f"Chosen command-pressure family: **{families.FAMILY_TITLES[chosen]}** "
-             f"(`{chosen}`), by the smallest BIC.", ""]
-
-    # --- model comparison
-    lines += ["## Model comparison", "",
-              "Residual r = (ours - paper) / (half the last printed digit); cost = sum r^2 / 2; "
-              "chi2 = 3 sum r^2 (rounding errors uniform within half a digit, variance 1/3); "
-              f"AIC = chi2 + 2 p, BIC = chi2 + p ln n, n = {fit.residuals.size} figures.", ""]
+def _comparison(result):
     rows = []
-    for family, c in comparison.items():
+    for family, c in result["comparison"].items():
         rows.append((families.FAMILY_TITLES[family], len(c["unknowns"]), f"{c['cost']:.6g}",
                      f"{c['aic']:.6g}", f"{c['bic']:.6g}",
                      ", ".join(c["on_bound"]) or "none", c["evaluations"]))
-    lines += _table(("family", "unknowns p", "cost", "AIC", "BIC", "on a bound", "evaluations"),
-                    rows)
-    lines += ["", f"![Residuals of each family](img/{PLOTS['misfit']})", ""]
+    return rows
 
-    # --- figure table
-    lines += ["## Every published figure against ours (chosen family)", ""]
+
+def _figures(result):
+    fits, chosen = result["fits"], result["chosen"]
+    fit = fits[chosen]
     rows = [("Table 1: crack pressure (gauge), 4 mm and 2 mm", "held exactly", "18.32 bar",
              f"{fit.figures['crack_pressure_4mm'] * 1e-5:.4f} bar", "+0.00 %", "-")]
     for target, r in zip(objective.TARGETS, fit.residuals):
@@ -113,29 +95,21 @@ def write(result, record, path, img):
                                                               f" {target.unit}"),
                      _fmt_value(target, target.value), _fmt_value(target, fit.figures[target.key]),
                      _diff(target, fit.figures[target.key]), f"{r:+.1f}"))
-    lines += _table(("figure", "residual unit (half a digit)", "paper", "ours", "difference",
-                     "r"), rows)
     extra = fit.figures
-    lines += ["", "Reported, not fitted: the rate at the end of phase 1 with the 2 mm orifice "
-              f"{extra['rate_end_phase1_2mm']:.4g} m/s (the same air phase as 4 mm); mean "
-              f"phase-2 rates {extra['rate_phase2_mean_4mm']:.4g} m/s (4 mm) and "
-              f"{extra['rate_phase2_mean_2mm']:.4g} m/s (2 mm); arrival at the collar with "
-              f"2 mm {extra['rate_collar_2mm']:.4g} m/s.", ""]
-    for family, f in fits.items():
-        if family == chosen:
-            continue
-        lines.append(f"- {families.FAMILY_TITLES[family]}: " + ", ".join(
-            f"{t.key} {_fmt_value(t, f.figures.get(t.key))}" for t in objective.TARGETS))
-    lines.append("")
+    others = [f"{families.FAMILY_TITLES[family]}: " + ", ".join(
+        f"{t.key} {_fmt_value(t, f.figures.get(t.key))}" for t in objective.TARGETS)
+        for family, f in fits.items() if family != chosen]
+    return {"rows": rows, "others": others,
+            "rate_end_phase1_2mm": f"{extra['rate_end_phase1_2mm']:.4g}",
+            "rate_phase2_mean_4mm": f"{extra['rate_phase2_mean_4mm']:.4g}",
+            "rate_phase2_mean_2mm": f"{extra['rate_phase2_mean_2mm']:.4g}",
+            "rate_collar_2mm": f"{extra['rate_collar_2mm']:.4g}"}
 
-    # --- identified values
-    lines += ["## Identified values", "",
-              "Ranges: 95 % of a bootstrap over the figures' rounding (each target redrawn "
-              f"uniformly within half its last digit, {unc['bootstrap']['replicates']} "
-              f"replicates, seed {unc['bootstrap']['seed']}, linearised refits) and the same "
-              f"scaled by the misfit (root-mean-square residual {unc['misfit_scale']:.3g}: "
-              "where the model misses the figures by more than their rounding, the misfit is "
-              "the larger uncertainty).", ""]
+
+def _identified(result, record):
+    chosen = result["chosen"]
+    fit = result["fits"][chosen]
+    unc = result["uncertainty"]
     rows = []
     for u in families.unknowns(chosen):
         value = fit.values[u.name]
@@ -147,123 +121,114 @@ def write(result, record, path, img):
                      u.show(value, 5) + bound, f"{u.show(lo)} to {u.show(hi)}",
                      f"{u.show(lo2)} to {u.show(hi2)}", f"{u.show(lo3)} to {u.show(hi3)}",
                      unc["verdicts"][u.name]))
-    lines += _table(("unknown", "meaning", "plausibility bounds", "identified",
-                     "range (rounding)", "range (misfit)", "along the free combination",
-                     "identifiability"), rows)
     ident = record["identified"]
-    lines += ["", "Model quantities that follow:", ""]
-    lines += _table(("quantity", "value", "how"), [
+    derived = [
         ("A_piston", f"{ident['A_piston'] * 1e6:.1f} mm2", "pi/4 D_piston^2"),
         ("A_stem", f"{ident['A_stem'] * 1e6:.1f} mm2", "pi/4 D_stem^2"),
         ("A_piston1", f"{ident['A_piston1'] * 1e6:.1f} mm2", "A_piston - A_stem"),
         ("x_c", f"{ident['x_c'] * 1e3:.3f} mm", "crack at 18.32 bar gauge, Eq. (12)"),
         ("preload k x_c", f"{record['derived']['preload']:.0f} N", "k = 77,000 N/m"),
-    ])
+    ]
     sv = unc["singular_values"]
-    lines += ["", "Singular values of the sensitivity matrix dr / d ln(theta) (residual units "
-              "per unit change of ln theta): " + ", ".join(f"{s:.3g}" for s in sv)
-              + f" (condition number {sv[0] / sv[-1]:.3g}). The weakest combination "
-              "(right singular vector of the smallest): " + ", ".join(
-                  f"{u.name} {c:+.2f}" for u, c in zip(families.unknowns(chosen),
-                                                      unc["right_singular_vectors"][-1])) + ".",
-              "", f"![Cost profiles](img/{PLOTS['profiles']})", ""]
-    scan = unc.get("null_scan") or []
-    if scan:
-        names = [u.name for u in families.unknowns(chosen)]
-        lines += ["The combination the figures leave free (singular value below "
-                  "1: moving along it by a factor e changes no figure by half a printed digit), "
-                  "scanned with the full model towards the plausibility bounds (cost at the "
-                  f"optimum {fit.cost:.6g}; points within {result['cost_threshold']:.4g} of it "
-                  "count for the ranges: a chi-square of one degree of freedom at 95 % with "
-                  "the residuals scaled by the misfit):", ""]
-        rows = [("0 (optimum)",) + tuple(families.unknowns(chosen)[j].show(fit.theta[j])
-                                         for j in range(len(names))) + (f"{fit.cost:.6g}",)]
-        for p in scan:
-            rows.append((f"{p['t']:+.3g}",) + tuple(families.unknowns(chosen)[j].show(
-                p["theta"][j]) for j in range(len(names)))
-                + ("model refuses (no preload)" if p.get("refused") else
-                   f"{p['cost']:.6g}" + ("" if p["valid"] else " (beyond the threshold)"),))
-        lines += _table(("move of ln theta",) + tuple(names) + ("cost",), rows)
-        lines.append("")
+    return {"rows": rows, "derived": derived, "replicates": unc["bootstrap"]["replicates"],
+            "seed": unc["bootstrap"]["seed"], "misfit_scale": f"{unc['misfit_scale']:.3g}",
+            "singular_values": ", ".join(f"{s:.3g}" for s in sv),
+            "condition": f"{sv[0] / sv[-1]:.3g}",
+            "weakest": ", ".join(f"{u.name} {c:+.2f}" for u, c in zip(
+                families.unknowns(chosen), unc["right_singular_vectors"][-1]))}
 
-    # --- plausibility
-    lines += ["## Plausibility of every identified set", ""]
-    rows = []
-    for family, checks in result["plausibility"].items():
-        for name, (ok, text) in checks.items():
-            rows.append((families.FAMILY_TITLES[family], name, "ok" if ok else "**fails**", text))
-    lines += _table(("family", "check", "verdict", "values"), rows)
-    lines.append("")
 
-    # --- predictions
-    lines += ["## Prediction of the withheld Table 3 values", "",
-              "Written before anyone compares them with the paper. Relative change of the 4 mm "
-              "opening duration; ranges as for the identified values (rounding / misfit). "
-              "Readings adopted: spring row with x_c held (same hardware), upstream row as "
-              "absolute pressure; the other reading beside it.", ""]
+def _scan(result):
+    chosen = result["chosen"]
+    fit = result["fits"][chosen]
+    scan = result["uncertainty"].get("null_scan") or []
+    unknowns = families.unknowns(chosen)
+    rows = [("0 (optimum)",) + tuple(u.show(x) for u, x in zip(unknowns, fit.theta))
+            + (f"{fit.cost:.6g}",)]
+    for p in scan:
+        rows.append((f"{p['t']:+.3g}",) + tuple(u.show(x) for u, x in zip(unknowns, p["theta"]))
+                    + ("model refuses (no preload)" if p.get("refused") else
+                       f"{p['cost']:.6g}" + ("" if p["valid"] else " (beyond the threshold)"),))
+    return {"points": bool(scan), "rows": rows, "header": tuple(u.name for u in unknowns),
+            "cost": f"{fit.cost:.6g}", "threshold": f"{result['cost_threshold']:.4g}"}
+
+
+def _plausibility(result):
+    return [(families.FAMILY_TITLES[family], name, "ok" if ok else "**fails**", text)
+            for family, checks in result["plausibility"].items()
+            for name, (ok, text) in checks.items()]
+
+
+def _prediction_keys(row):
+    """(key adopted, key of the other reading, name of the other reading) of a Table 3 row."""
+    if row.quantity == "k":
+        return f"{row.key}:x_c", f"{row.key}:preload", "preload held"
+    if row.quantity == "p_upstream":
+        return f"{row.key}:absolute", f"{row.key}:gauge", "gauge"
+    return row.key, None, None
+
+
+def _predictions(result):
     preds = result["predictions"]
     rows = []
     for row in TABLE_3_WITHHELD:
-        if row.quantity == "k":
-            main_key, alt_key, alt = f"{row.key}:x_c", f"{row.key}:preload", "preload held"
-        elif row.quantity == "p_upstream":
-            main_key, alt_key, alt = f"{row.key}:absolute", f"{row.key}:gauge", "gauge"
-        else:
-            main_key, alt_key, alt = row.key, None, None
+        main_key, alt_key, alt = _prediction_keys(row)
         p = preds[main_key]
-
-        def span(pair):
-            return f"{100 * pair[0]:+.2f} to {100 * pair[1]:+.2f} %"
-
-        rows.append((row.label, f"**{100 * p['value']:+.2f} %**", span(p["range_rounding"]),
-                     span(p["range_misfit"]), span(p["range_unidentified"]),
-                     f"**{span(p['range'])}**",
+        rows.append((row.label, f"**{100 * p['value']:+.2f} %**", _span(p["range_rounding"]),
+                     _span(p["range_misfit"]), _span(p["range_unidentified"]),
+                     f"**{_span(p['range'])}**",
                      "-" if alt_key is None else f"{alt}: {100 * preds[alt_key]['value']:+.2f} %"))
-    lines += _table(("row", "prediction", "range (rounding)", "range (misfit)",
-                     "along the free combination", "range (all)", "other reading"), rows)
-    lines += ["", "Range (all): the misfit range widened by the spread along the combination "
-              "of unknowns the figures leave free (see *Identified values*), each point of that "
-              "scan evaluated with the full model.", ""]
-    rows = []
-    for row in TABLE_3:
-        if row.quantity == "p_upstream" and not row.withheld:
-            rows.append((row.label, f"{100 * row.effect:+.2f} %",
-                         f"{100 * preds[row.key + ':absolute']['value']:+.2f} %",
-                         f"{100 * preds[row.key + ':gauge']['value']:+.2f} %"))
-    lines += ["", "Published upstream rows under both readings (the adopted one is fitted):", ""]
-    lines += _table(("row", "paper", "absolute (fitted)", "gauge"), rows)
-    lines.append("")
+    upstream = [(row.label, f"{100 * row.effect:+.2f} %",
+                 f"{100 * preds[row.key + ':absolute']['value']:+.2f} %",
+                 f"{100 * preds[row.key + ':gauge']['value']:+.2f} %")
+                for row in TABLE_3 if row.quantity == "p_upstream" and not row.withheld]
+    return {"rows": rows, "upstream": upstream}
 
-    # --- conflicts
+
+def _pareto(result):
     ka, kb = result["pareto_keys"]
-    lines += ["## Where the figures still pull against each other", "",
-              f"{objective.TARGETS_BY_KEY[ka].label} weighted more or less than its digits "
-              "say (the fit rerun from the optimum with that residual multiplied by the square "
-              f"root of the weight, {result['pareto_nfev']} evaluations each), against the "
-              f"figure it pushes away most, {objective.TARGETS_BY_KEY[kb].label}:", ""]
     ta, tb = objective.TARGETS_BY_KEY[ka], objective.TARGETS_BY_KEY[kb]
-    lines += _table(("weight", ka, kb), [
-        (f"{w:g}", _fmt_value(ta, a), _fmt_value(tb, b))
-        for a, b, w in sorted(result["pareto"], key=lambda p: p[2])])
-    lines += ["", f"![Pareto front](img/{PLOTS['pareto']})", ""]
+    return {"label_a": ta.label, "label_b": tb.label, "key_a": ka, "key_b": kb,
+            "nfev": result["pareto_nfev"],
+            "rows": [(f"{w:g}", _fmt_value(ta, a), _fmt_value(tb, b))
+                     for a, b, w in sorted(result["pareto"], key=lambda p: p[2])]}
 
-    # --- LP
+
+def _lp(result):
     st = result["lp_setting"]
-    lines += ["## The linear programme: 1.31 m/s at 15 mm and 0.024 s without oil", "",
-              f"Smallest rate at 15 mm for a no-oil opening of 0.024 s, for the chosen m = "
-              f"{st['m']:.3g} kg, A_piston = {st['A_piston'] * 1e6:.0f} mm2 and a command "
-              f"pressure at most the supply {st['p_supply'] * 1e-5:.3g} bar, against the "
-              "largest slope of the command pressure (`valve_tools.calibration.lp_bound`):", ""]
-    lines += _table(("largest slope (bar/s)", "smallest rate at 15 mm (m/s)", "at t1 (s)"), [
-        ("no limit" if math.isinf(c) else f"{c:g}", "infeasible" if v is None else f"{v:.3f}",
-         "-" if t1 is None else f"{t1:.4f}") for c, v, t1 in result["lp"]])
-    lines += ["", f"![LP bound](img/{PLOTS['lp']})", "",
-              f"![Reconstructed Fig. 6](img/{PLOTS['fig6']})", ""]
+    return {"m": f"{st['m']:.3g}", "A_piston": f"{st['A_piston'] * 1e6:.0f}",
+            "p_supply": f"{st['p_supply'] * 1e-5:.3g}",
+            "rows": [("no limit" if math.isinf(c) else f"{c:g}",
+                      "infeasible" if v is None else f"{v:.3f}",
+                      "-" if t1 is None else f"{t1:.4f}") for c, v, t1 in result["lp"]]}
 
-    # --- timing
-    lines += ["## Run", "", "Solver: " + record["solver"]["method"] + "; " + ", ".join(
-        f"{family} {c['evaluations']} evaluations ({c['message']})"
-        for family, c in comparison.items()) + ".", ""]
+
+def context(result, record):
+    """The template's variables: every number of the document, formatted (dict)."""
+    chosen = result["chosen"]
+    fit = result["fits"][chosen]
+    return {
+        "plots": PLOTS, "internal_step": f"{record['internal_step']:g}",
+        "chosen": chosen, "chosen_title": families.FAMILY_TITLES[chosen],
+        "n_figures": fit.residuals.size, "comparison": _comparison(result),
+        "figures": _figures(result), "identified": _identified(result, record),
+        "scan": _scan(result), "plausibility": _plausibility(result),
+        "predictions": _predictions(result), "pareto": _pareto(result), "lp": _lp(result),
+        "solver": record["solver"]["method"],
+        "runs": ", ".join(f"{family} {c['evaluations']} evaluations ({c['message']})"
+                          for family, c in result["comparison"].items()),
+    }
+
+
+def render(result, record):
+    """``docs/calibration-results.md`` as text."""
+    return _ENVIRONMENT.get_template(TEMPLATE).render(context(result, record))
+
+
+def write(result, record, path, img):
+    """Write the Markdown results to ``path`` and the plots to the folder ``img``."""
+    write_plots(result, img)
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines), encoding="utf-8")
+    path.write_text(render(result, record), encoding="utf-8")
     return path
