@@ -42,6 +42,7 @@ class Unknown:
     display: tuple = (1.0, "")  # (factor, unit) for documents
 
     def show(self, value, digits=4):
+        """``value`` (SI) in the display unit, to ``digits`` significant digits (text)."""
         factor, unit = self.display
         return f"{value * factor:.{digits}g} {unit}".rstrip()
 
@@ -83,6 +84,7 @@ FAMILIES = tuple(FAMILY_UNKNOWNS)
 
 
 def unknowns(family):
+    """The ``Unknown``s of ``family``: the valve's, then its history's (SI units)."""
     return VALVE_UNKNOWNS + FAMILY_UNKNOWNS[family]
 
 

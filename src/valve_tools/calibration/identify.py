@@ -39,6 +39,7 @@ def to_unit(family, theta):
 
 
 def from_unit(family, z):
+    """SI values from scaled unknowns z (clipped to [0, 1]), the inverse of ``to_unit``."""
     out = []
     for u, s in zip(families.unknowns(family), z):
         s = min(max(float(s), 0.0), 1.0)
@@ -75,6 +76,7 @@ class FitResult:
 
     @property
     def values(self):
+        """{unknown: value (SI)} at the optimum."""
         return {u.name: float(x) for u, x in zip(families.unknowns(self.family), self.theta)}
 
     def on_bound(self, tol=1e-3):
@@ -98,6 +100,7 @@ class Evaluator:
         return tuple(np.round(np.asarray(z, dtype=float), 14))
 
     def many(self, zs):
+        """[(residuals, figures)] at the scaled points ``zs``; new ones in parallel."""
         todo = [z for z in zs if self._key(z) not in self.cache]
         jobs = [(self.family, from_unit(self.family, z), self.keys) for z in todo]
         if self.pool is not None and len(jobs) > 1:
@@ -110,6 +113,7 @@ class Evaluator:
         return [self.cache[self._key(z)] for z in zs]
 
     def residuals(self, z):
+        """Residuals (half printed digits, times ``scale`` if given) at the scaled point z."""
         r, _ = self.many([z])[0]
         if self.scale is not None:
             r = r * self.scale
@@ -120,6 +124,7 @@ class Evaluator:
         return r
 
     def jacobian(self, z):
+        """d residual / d z by forward differences (``DIFF_STEP``, inwards at a bound)."""
         z = np.asarray(z, dtype=float)
         steps = []
         for j in range(z.size):
@@ -135,6 +140,7 @@ class Evaluator:
                                 for j in range(z.size)])
 
     def figures(self, z):
+        """The figures (SI, keyed as ``objective.case_figures``) at the scaled point z."""
         return self.many([z])[0][1]
 
 

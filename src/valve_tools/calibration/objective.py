@@ -237,6 +237,7 @@ def residuals_of(figures, targets=TARGETS):
 
 
 def relative_difference(figures, key):
+    """(ours - paper) / paper of a figure (1); Table 3 and the text's ratio: ours - paper."""
     target = TARGETS_BY_KEY.get(key)
     ours = figures.get(key)
     if target is None or ours is None:

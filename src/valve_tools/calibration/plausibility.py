@@ -28,6 +28,7 @@ CLEARANCE = 2e-3  # m, radial play to the bore and to the stem (each side, on di
 
 
 def wahl(index):
+    """Wahl factor K_W (1) of a spring index D / d."""
     return (4.0 * index - 1.0) / (4.0 * index - 4.0) + 0.615 / index
 
 
