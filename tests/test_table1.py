@@ -78,12 +78,15 @@ def test_fmu_measurement_agrees_with_the_calibrations_exact_events(valve_fmu, ca
 
 @pytest.mark.parametrize("case", ["4mm", "2mm"])
 def test_the_fmus_phase_2_rate_is_the_calibrations(reference_runs, case):
-    """Table 2's phase-2 rate has one definition (``metrics.RATE_DELAY`` after the switch):
-    read from the FMU's samples here, from the model's exact switch instant in the
-    calibration. They agree within the step study's criterion, 0.05 % (measured: 4e-5)."""
+    """Table 2's phase-2 rate has one definition (``metrics.mean_phase2_rate``, the mean over
+    phase 2), and so do its second reading (the velocity ``metrics.RATE_DELAY`` after the
+    switch) and the constancy: read from the FMU's samples here, from the model's exact
+    events in the calibration. They agree within the step study's criterion, 0.05 %."""
     from valve_model import load_calibration
     figures, _ = reference_runs
     calibration = load_calibration()["figures"]
-    for key in (f"rate_phase2_{case}", f"rate_phase2_mean_{case}"):
+    for key in (f"rate_phase2_{case}", f"rate_phase2_5ms_{case}"):
         assert figures[key] == pytest.approx(calibration[key], rel=5e-4), key
-    assert 0.0 < figures[f"rate_phase2_{case}"] < figures[f"rate_phase2_mean_{case}"]
+    assert figures[f"constancy_phase2_{case}"] == pytest.approx(
+        calibration[f"constancy_phase2_{case}"], rel=1e-3)
+    assert 0.0 < figures[f"rate_phase2_5ms_{case}"] < figures[f"rate_phase2_{case}"]

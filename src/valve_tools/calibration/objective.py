@@ -10,18 +10,19 @@ Definitions (the same as ``metrics`` where both define a figure):
 - crack pressure: command pressure (gauge) at the instant the poppet leaves the seat;
 - opening duration: from leaving the seat to the first arrival at full stroke;
 - rate at the end of phase 1: the velocity on arrival at x_air (before the reset to 0);
-- **rate during phase 2** (Table 2): the velocity ``RATE_DELAY`` = 5 ms after the switch.
-  Not a mean: 15 mm at 0.02 m/s would take longer than the whole 2 mm opening, and the
-  published ratio 0.08 / 0.02 = 4 is sqrt(c_oil(2 mm) / c_oil(4 mm)) = sqrt(16), the ratio
-  of quasi-steady rates v = sqrt(F / c) under the same net force F, which both orifices
-  share only at the start of phase 2 (same air phase, same instant). 5 ms is one sample
-  interval of the paper's LVDT (the earliest a rate can be read in phase 2) and many times
-  the time m / (c v) (0.1-0.3 ms) in which the rate settles after the reset;
-- **phase-2 constancy** (4 mm): the arrival speed at the collar over the phase-2 rate
-  above. The paper: the rate "remains constant during 2nd phase", "fairly constant"; it
-  prints one rate, 0.08 m/s, for the whole phase, so each part of it rounds to 0.08, i.e.
-  lies in [0.075, 0.085): the ratio stays within 0.085 / 0.075 = 1.133 of 1;
-- the mean phase-2 rate (x_stroke - x_air) / (t_switch - t_full) is reported, not fitted;
+- **rate during phase 2** (Table 2): the mean rate over phase 2, the slope of x(t) from
+  the switch to full stroke (``metrics.mean_phase2_rate``, the one definition). The
+  paper's text reads it so: the rate "remains constant during 2nd phase", is "fairly
+  constant", and the parallel displacement curves are "confirmed by the close match" of
+  the rates of Fig. 9 and Table 2. (0.02 m/s at 2 mm cannot be met with Table 1's
+  0.5776 s: derivation 1 of docs/calibration.md.) The velocity ``RATE_DELAY`` = 5 ms
+  after the switch is a secondary reading (``rate_phase2_5ms_*``), reported, not fitted;
+- **phase-2 constancy**: the rate at the end of phase 2 (arrival at the collar) over the
+  rate at its start (5 ms after the switch, ``metrics.phase2_constancy``). The paper: the
+  rate "remains constant during 2nd phase", "fairly constant"; it prints one rate, 0.08
+  m/s, for the whole 4 mm phase, so each part of it rounds to 0.08, i.e. lies in [0.075,
+  0.085): the ratio stays within 0.085 / 0.075 = 1.133 of 1. Fitted at 4 mm; at both
+  orifices together it contradicts Tables 1 and 4 (derivation 3);
 - Table 3: the relative change of the 4 mm opening duration when one quantity is reduced,
   everything else and the command-pressure history held (``table3_case``).
 
@@ -33,11 +34,10 @@ paper gives it (``TARGETS``). The crack pressure is held exactly (x_c), not weig
 
 import math
 from dataclasses import dataclass
-from typing import Optional
 
 from valve_model import FULL_STROKE, LEFT_SEAT, OIL_REACHED, STANDARD_UPSTREAM_PRESSURE, ValveModel
 
-from valve_tools.figures.metrics import RATE_DELAY  # s after the switch at which the phase-2 rate is read
+from valve_tools.figures.metrics import RATE_DELAY, mean_phase2_rate, phase2_constancy
 from valve_tools.figures.reference import ALL_FIGURES, CASES, TABLE_3, TABLE_3_PUBLISHED
 
 MAX_OPENING_TIME = 1.5  # s (absolute): a case not fully open by then fails (paper: <= 0.58 s)
@@ -81,7 +81,7 @@ TARGETS = (
     _published("rate_phase2_4mm", 0.01),
     _published("rate_phase2_2mm", 0.01),
     Target("constancy_phase2_4mm", "Fig. 9 text: phase-2 rate fairly constant, 4 mm "
-           "(collar arrival / rate 5 ms after the switch)", 1.0, 2.0 * CONSTANCY_SCALE, "1",
+           "(rate at the end of phase 2 / at its start)", 1.0, 2.0 * CONSTANCY_SCALE, "1",
            "text"),
     _published("duration_no_oil", 1e-3),
     _published("duration_full_oil", 1e-3),
@@ -160,20 +160,15 @@ def opening(params, history, p_upstream=STANDARD_UPSTREAM_PRESSURE, t_limit=None
                 rate2 = model.v
     t_open, t_full = model.event_time(LEFT_SEAT), model.event_time(FULL_STROKE)
     t_switch = model.event_time(OIL_REACHED)
-    out = {"t_open": t_open, "t_switch": t_switch, "t_full": t_full,
-           "crack_pressure": None if t_open is None else history(t_open) - params.p_ambient,
-           "duration": None if t_full is None or t_open is None else t_full - t_open,
-           "rate_end_phase1": (None if params.x_air <= 0.0 else model.event_velocity(
-               OIL_REACHED if t_switch is not None else FULL_STROKE)),
-           "rate_phase2": rate2, "rate_collar": model.event_velocity(FULL_STROKE),
-           "rate_phase2_mean": None}
-    if t_switch is not None and t_full is not None:
-        out["rate_phase2_mean"] = (params.x_stroke - params.x_air) / (t_full - t_switch)
-    return out
-
-
-def _ratio(a, b):
-    return None if a is None or b in (None, 0.0) else a / b
+    collar = model.event_velocity(FULL_STROKE)
+    return {"t_open": t_open, "t_switch": t_switch, "t_full": t_full,
+            "crack_pressure": None if t_open is None else history(t_open) - params.p_ambient,
+            "duration": None if t_full is None or t_open is None else t_full - t_open,
+            "rate_end_phase1": (None if params.x_air <= 0.0 else model.event_velocity(
+                OIL_REACHED if t_switch is not None else FULL_STROKE)),
+            "rate_phase2": mean_phase2_rate(params.x_air, params.x_stroke, t_switch, t_full),
+            "rate_phase2_5ms": rate2, "rate_collar": collar,
+            "constancy_phase2": phase2_constancy(collar, rate2)}
 
 
 def _effect(case, base):
@@ -198,15 +193,15 @@ def case_figures(params, history, rows=TABLE_3_PUBLISHED, spring_hold="x_c",
     figures = {
         "crack_pressure_4mm": c4["crack_pressure"], "crack_pressure_2mm": c2["crack_pressure"],
         "duration_4mm": c4["duration"], "duration_2mm": c2["duration"],
-        "rate_end_phase1_4mm": c4["rate_end_phase1"], "rate_end_phase1_2mm": c2["rate_end_phase1"],
-        "rate_phase2_4mm": c4["rate_phase2"], "rate_phase2_2mm": c2["rate_phase2"],
-        "constancy_phase2_4mm": _ratio(c4["rate_collar"], c4["rate_phase2"]),
         "duration_no_oil": per_case["no_oil"]["duration"],
         "duration_full_oil": per_case["full_oil"]["duration"],
-        "rate_phase2_mean_4mm": c4["rate_phase2_mean"],
-        "rate_phase2_mean_2mm": c2["rate_phase2_mean"],
-        "rate_collar_2mm": c2["rate_collar"],
     }
+    for name, case in (("4mm", c4), ("2mm", c2)):
+        figures.update({f"rate_end_phase1_{name}": case["rate_end_phase1"],
+                        f"rate_phase2_{name}": case["rate_phase2"],
+                        f"rate_phase2_5ms_{name}": case["rate_phase2_5ms"],
+                        f"rate_collar_{name}": case["rate_collar"],
+                        f"constancy_phase2_{name}": case["constancy_phase2"]})
     for row in rows:
         figures[row.key] = _effect(per_case[row.key], c4)
     return figures, per_case

@@ -16,12 +16,19 @@ uniform communication grid. The definitions:
 - **opening duration**: t_full - t_open.
 - **rate at the end of phase 1**: the velocity on arrival at x_air (just before the
   velocity reset), extrapolated from the last two air-phase samples.
-- **rate during phase 2** (Table 2's, as the calibration reads it): the velocity
-  ``RATE_DELAY`` = 5 ms after the switch, interpolated between samples
-  (``rate_phase2_after_switch``; docs/calibration.md: the 2 mm figure cannot be a mean,
-  15 mm at 0.02 m/s takes longer than the whole opening).
-- **mean rate during phase 2** ``rate_phase2``: (x_stroke - x_air) / (t_full - t_switch),
-  the slope of the displacement curve over the oil phase.
+- **rate during phase 2** (Table 2's) ``rate_phase2``: the mean rate over phase 2,
+  (x_stroke - x_air) / (t_full - t_switch), the slope of the displacement curve over the
+  oil phase (``mean_phase2_rate``). The paper's text reads it so: the rate "remains
+  constant during 2nd phase", is "fairly constant", and the parallel displacement curves
+  of Fig. 8c are "confirmed by the close match" of the rates of Fig. 9 and Table 2.
+- **rate at the start of phase 2** ``rate_phase2_after_switch``: the velocity
+  ``RATE_DELAY`` = 5 ms after the switch (one sample interval of the paper's LVDT, many
+  times the 0.1-0.3 ms in which the velocity settles after its reset), interpolated
+  between samples. A secondary reading of Table 2, and the start of the constancy below.
+- **rate at the end of phase 2** ``rate_end_phase2``: the velocity on arrival at full
+  stroke, extrapolated like the rate at the end of phase 1.
+- **constancy of phase 2** ``constancy_phase2``: the rate at the end of phase 2 over the
+  rate at its start (``phase2_constancy``; 1 for the "constant" rate of the text).
 """
 
 from dataclasses import dataclass, field
@@ -31,7 +38,31 @@ import numpy as np
 
 from valve_model import AIR_PHASE, FULLY_OPEN, OIL_PHASE, SEATED
 
-RATE_DELAY = 5e-3  # s after the switch at which Table 2's phase-2 rate is read
+RATE_DELAY = 5e-3  # s after the switch: the rate at the start of phase 2 is read there
+
+
+def mean_phase2_rate(x_air, x_stroke, t_switch, t_full):
+    """Table 2's phase-2 rate (m/s): the mean rate (x_stroke - x_air) / (t_full - t_switch)
+    over phase 2 (positions in m, instants in s); None without a phase 2.
+
+    >>> round(mean_phase2_rate(0.015, 0.030, 0.02, 0.2216), 5)   # 15 mm in 0.2016 s
+    0.0744
+    """
+    if t_switch is None or t_full is None or not t_full > t_switch or not x_stroke > x_air:
+        return None
+    return (x_stroke - x_air) / (t_full - t_switch)
+
+
+def phase2_constancy(rate_end, rate_start):
+    """The rate at the end of phase 2 over the rate at its start (1: constant); None if
+    either is missing or the start is not positive.
+
+    >>> phase2_constancy(0.12, 0.04)
+    3.0
+    """
+    if rate_end is None or rate_start is None or not rate_start > 0.0:
+        return None
+    return rate_end / rate_start
 
 
 @dataclass
@@ -64,6 +95,8 @@ class OpeningFigures:
     rate_end_phase1: Optional[float]
     rate_phase2: Optional[float]
     rate_phase2_after_switch: Optional[float] = None
+    rate_end_phase2: Optional[float] = None
+    constancy_phase2: Optional[float] = None
 
     def as_dict(self):
         return dict(self.__dict__)
@@ -103,14 +136,16 @@ def measure_opening(traj: Trajectory) -> OpeningFigures:
             t_switch, rate1 = _arrival(traj, oil, traj.x_air)
     elif traj.x_air >= traj.x_stroke and full is not None:
         rate1 = _arrival(traj, full, traj.x_stroke)[1]
-    rate2_after = None
-    if t_switch is not None and t_full is not None:
-        rate2 = (traj.x_stroke - traj.x_air) / (t_full - t_switch)
+    rate2_after = rate2_end = None
+    rate2 = mean_phase2_rate(traj.x_air, traj.x_stroke, t_switch, t_full)
+    if rate2 is not None:
+        rate2_end = _arrival(traj, full, traj.x_stroke)[1]
         if t_switch + RATE_DELAY < t_full:
             rate2_after = float(np.interp(t_switch + RATE_DELAY, traj.time, traj.v))
     duration = t_full - t_open if t_full is not None else None
-    return OpeningFigures(t_open, crack, t_switch, t_full, duration, rate1, rate2, rate2_after)
+    return OpeningFigures(t_open, crack, t_switch, t_full, duration, rate1, rate2, rate2_after,
+                          rate2_end, phase2_constancy(rate2_end, rate2_after))
 
 
 __all__ = ["AIR_PHASE", "FULLY_OPEN", "OIL_PHASE", "OpeningFigures", "RATE_DELAY", "SEATED",
-           "Trajectory", "measure_opening"]
+           "Trajectory", "mean_phase2_rate", "measure_opening", "phase2_constancy"]
