@@ -1,7 +1,10 @@
 """Candidate models of the unknowns: the valve's geometry and mass plus one command-history family.
 
 Every candidate shares the valve unknowns (``VALVE_UNKNOWNS``): the poppet-assembly mass m,
-the piston diameter and the stem diameter. The spring pre-compression x_c is not free: it
+the piston diameter and the stem diameter. The mass is fitted as a share of the heaviest
+assembly its geometry allows (``plausibility.mass_bound``: poppet disc, seat, retainer,
+stem, piston, fastener, a third of the spring and the oil moving with the piston), so
+every candidate stays within the hardware. The spring pre-compression x_c is not free: it
 follows from the crack condition F(t) = 0 of Eq. (12) at 18.32 bar gauge (Table 1), so
 every candidate cracks there exactly; A_piston1 = A_piston - A_stem (the annulus facing
 chamber 2) and A_poppet is the 175 mm seat. The families (``FAMILIES``) add the
@@ -19,6 +22,8 @@ from valve_model import STANDARD_UPSTREAM_PRESSURE, ValveModel, ValveParameters
 from valve_model.command import (ChamberFilling, FirstOrderRise, TabulatedHistory,
                                  TwoStageRise, coupled_history, thin_points)
 from valve_model.parameters import spring_precompression_for_crack
+
+from valve_tools.calibration import plausibility
 
 P_INITIAL = 1.0e5  # Pa absolute: the command chamber starts at ambient (t = 0)
 TABLE_END = 1.5  # s: the frozen chamber history is computed to here, held after
@@ -48,7 +53,8 @@ class Unknown:
 
 
 VALVE_UNKNOWNS = (
-    Unknown("m", "kg", 1.5, 15.0, 4.0, "mass of the poppet assembly", (1.0, "kg")),
+    Unknown("m_share", "1", 0.3, 1.0, 0.9, "mass of the poppet assembly as a share of the "
+            "heaviest its geometry allows (plausibility.mass_bound)", (1.0, "")),
     Unknown("D_piston", "m", 0.0822, 0.160, 0.095, "piston diameter (A_piston = pi/4 D^2)",
             (1e3, "mm")),
     Unknown("D_stem", "m", 0.010, 0.070, 0.045, "stem diameter (A_stem = pi/4 D^2)",
@@ -88,21 +94,41 @@ def unknowns(family):
     return VALVE_UNKNOWNS + FAMILY_UNKNOWNS[family]
 
 
+MASS_GUESS = 8.0  # kg, where the fixed point of the mass bound starts
+MASS_ITERATIONS = 3  # the bound depends on the preload only through the spring: 3 suffice
+
+
+def mass_limit(base, a_piston, a_stem, d_piston, d_stem):
+    """(m_max kg, spring design) of a geometry: the heaviest assembly the hardware allows,
+    with the preload x_c of the crack condition at that mass (a fixed point)."""
+    m_max, spring = MASS_GUESS, None
+    for _ in range(MASS_ITERATIONS):
+        x_c = spring_precompression_for_crack(m_max, base.k, base.f, a_piston, base.A_poppet,
+                                              base.g)
+        trial = base.with_changes(m=m_max, D_piston=d_piston, D_stem=d_stem, x_c=max(x_c, 1e-6))
+        bound = plausibility.mass_bound(trial)
+        if bound is None:
+            raise ValueError(f"no spring fits between a {d_stem * 1e3:.1f} mm stem and a "
+                             f"{d_piston * 1e3:.1f} mm bore")
+        m_max, spring = bound[0], bound[2]
+    return m_max, spring
+
+
 def valve_parameters(values, base=None):
-    """ValveParameters for the valve unknowns (dict name -> SI), x_c from the crack condition,
-    at the calibration's internal step."""
+    """ValveParameters for the valve unknowns (dict name -> SI): m = m_share times the mass
+    bound of the geometry, x_c from the crack condition, at the calibration's internal step."""
     base = (ValveParameters.reference() if base is None else base).with_changes(
         h=CALIBRATION_STEP)
     a_piston = math.pi / 4.0 * values["D_piston"] ** 2
     a_stem = math.pi / 4.0 * values["D_stem"] ** 2
     if a_stem >= a_piston:
         raise ValueError("the stem is not thinner than the piston")
-    x_c = spring_precompression_for_crack(values["m"], base.k, base.f, a_piston, base.A_poppet,
-                                          base.g)
+    m_max, _ = mass_limit(base, a_piston, a_stem, values["D_piston"], values["D_stem"])
+    m = values["m_share"] * m_max
+    x_c = spring_precompression_for_crack(m, base.k, base.f, a_piston, base.A_poppet, base.g)
     if x_c <= 0.0:
         raise ValueError(f"x_c = {x_c!r} m: no positive preload at the crack condition")
-    return base.with_changes(m=values["m"], D_piston=values["D_piston"],
-                             D_stem=values["D_stem"], x_c=x_c)
+    return base.with_changes(m=m, D_piston=values["D_piston"], D_stem=values["D_stem"], x_c=x_c)
 
 
 def chamber_table(chamber, params, p_upstream=STANDARD_UPSTREAM_PRESSURE, t_end=TABLE_END,
