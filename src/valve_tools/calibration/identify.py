@@ -49,15 +49,23 @@ def from_unit(family, z):
 
 
 def evaluate(args):
-    """(residual vector, figures) of (family, theta, targets keys, table3 rows); for pools."""
-    family, theta, keys = args
-    targets = [objective.TARGETS_BY_KEY[k] for k in keys]
+    """The figures (SI, ``objective.case_figures``) of (family, theta SI); None where the
+    model refuses the candidate. For pools."""
+    family, theta = args
     try:
         cand = families.candidate(family, theta)
-        figures, _ = objective.case_figures(cand.params, cand.history)
+        return objective.case_figures(cand.params, cand.history)[0]
     except ValueError:
-        return np.full(len(targets), objective.FAILED), None
-    return np.array(objective.residuals_of(figures, targets)), figures
+        return None
+
+
+def residuals_for(figures, keys):
+    """Residual vector (half printed digits) of ``figures`` for the targets ``keys``;
+    ``objective.FAILED`` throughout where there are no figures."""
+    targets = [objective.TARGETS_BY_KEY[k] for k in keys]
+    if figures is None:
+        return np.full(len(targets), objective.FAILED)
+    return np.array(objective.residuals_of(figures, targets))
 
 
 @dataclass
@@ -87,13 +95,17 @@ class FitResult:
 
 
 class Evaluator:
-    """Cached evaluations of one family's residuals, the Jacobian columns in parallel."""
+    """Cached evaluations of one family's residuals, the Jacobian columns in parallel.
+
+    The cache holds figures by point, so evaluators of the same family with other
+    targets (``keys``: the cross-validation's folds) can share it (``cache``).
+    """
 
     def __init__(self, family, keys=objective.TARGET_KEYS, pool=None, verbose=False,
-                 scale=None):
+                 scale=None, cache=None):
         self.family, self.keys, self.pool, self.verbose = family, tuple(keys), pool, verbose
         self.scale = None if scale is None else np.asarray(scale, dtype=float)
-        self.cache = {}
+        self.cache = {} if cache is None else cache
         self.calls = 0
 
     def _key(self, z):
@@ -101,8 +113,8 @@ class Evaluator:
 
     def many(self, zs):
         """[(residuals, figures)] at the scaled points ``zs``; new ones in parallel."""
-        todo = [z for z in zs if self._key(z) not in self.cache]
-        jobs = [(self.family, from_unit(self.family, z), self.keys) for z in todo]
+        todo = list({self._key(z): z for z in zs if self._key(z) not in self.cache}.values())
+        jobs = [(self.family, from_unit(self.family, z)) for z in todo]
         if self.pool is not None and len(jobs) > 1:
             results = self.pool.map(evaluate, jobs)
         else:
@@ -110,7 +122,8 @@ class Evaluator:
         for z, res in zip(todo, results):
             self.cache[self._key(z)] = res
             self.calls += 1
-        return [self.cache[self._key(z)] for z in zs]
+        return [(residuals_for(self.cache[self._key(z)], self.keys), self.cache[self._key(z)])
+                for z in zs]
 
     def residuals(self, z):
         """Residuals (half printed digits, times ``scale`` if given) at the scaled point z."""
@@ -145,13 +158,14 @@ class Evaluator:
 
 
 def fit(family, starts, pool=None, keys=objective.TARGET_KEYS, verbose=False,
-        max_nfev=MAX_NFEV, scale=None):
+        max_nfev=MAX_NFEV, scale=None, cache=None):
     """Best least-squares fit of ``family`` over the start points (SI vectors).
 
     ``scale``: factors on the residuals (a reweighted fit, e.g. for a Pareto front); the
-    result's residuals and Jacobian include them.
+    result's residuals and Jacobian include them. ``cache``: a figure cache shared with
+    other fits of the family (``Evaluator``).
     """
-    ev = Evaluator(family, keys, pool, verbose, scale)
+    ev = Evaluator(family, keys, pool, verbose, scale, cache)
     best, tried = None, []
     for start in starts:
         z0 = to_unit(family, np.asarray(start, dtype=float))
@@ -171,3 +185,25 @@ def fit(family, starts, pool=None, keys=objective.TARGET_KEYS, verbose=False,
                      figures=ev.figures(z), cost=float(result.cost),
                      jacobian=ev.jacobian(z), evaluations=ev.calls, message=result.message,
                      start=start, keys=tuple(keys), history=tried)
+
+
+def information_criteria(fit):
+    """(chi2, AIC, BIC) of a fit: chi2 = 3 sum r^2 (rounding errors uniform within half a
+    digit, variance 1/3), AIC = chi2 + 2 p, BIC = chi2 + p ln n."""
+    n, p = fit.residuals.size, fit.theta.size
+    chi2 = 3.0 * float(fit.residuals @ fit.residuals)
+    return chi2, chi2 + 2.0 * p, chi2 + p * math.log(n)
+
+
+def compare_families(fits):
+    """({family: cost, chi2, AIC, BIC, unknowns, figures, ...}, the family of least BIC)."""
+    comparison = {}
+    for family, fit in fits.items():
+        chi2, aic, bic = information_criteria(fit)
+        comparison[family] = {"cost": fit.cost, "chi2": chi2, "aic": aic, "bic": bic,
+                              "unknowns": fit.values, "on_bound": fit.on_bound(),
+                              "figures": fit.figures, "residuals": fit.residuals.tolist(),
+                              "evaluations": fit.evaluations, "message": fit.message,
+                              "starts": fit.history}
+    return comparison, min(fits, key=lambda f: comparison[f]["bic"])
+
