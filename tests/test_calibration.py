@@ -114,13 +114,14 @@ def test_every_published_figure_is_a_target_with_its_printed_resolution():
     assert scales["constancy_phase2_4mm"] == pytest.approx(0.085 / 0.075 - 1.0)
 
 
-def test_phase2_rate_is_quasi_steady_and_in_the_ratio_of_the_dampings(stored):
-    """5 ms after the switch both orifices see (nearly) the same net force, so their rates
-    are in the ratio sqrt(c_oil(2 mm) / c_oil(4 mm)) = 4: the paper's 0.08 / 0.02."""
+def test_phase2_rate_starts_quasi_steady_in_the_ratio_of_the_dampings(stored):
+    """5 ms after the switch (the rate at the start of phase 2, Table 2's second reading)
+    both orifices see (nearly) the same net force, so their rates are in the ratio
+    sqrt(c_oil(2 mm) / c_oil(4 mm)) = 4 (derivation 3 of docs/calibration.md)."""
     history = reference_history(stored)
     params = ValveParameters.reference()
-    r4 = objective.opening(params, history)["rate_phase2"]
-    r2 = objective.opening(params.with_changes(d_orifice=2e-3), history)["rate_phase2"]
+    r4 = objective.opening(params, history)["rate_phase2_5ms"]
+    r2 = objective.opening(params.with_changes(d_orifice=2e-3), history)["rate_phase2_5ms"]
     assert r4 / r2 == pytest.approx(4.0, rel=0.05)
 
 
@@ -161,8 +162,9 @@ def test_scaled_unknowns_round_trip():
 
 
 def test_piston_bound_is_the_positive_preload_limit():
-    """Below about 82.2 mm no spring preload is left at the 18.32 bar crack."""
-    values = {"m": 4.0, "D_piston": 0.0822, "D_stem": 0.03}
+    """Below about 82.2 mm no spring preload is left at the 18.32 bar crack (a light
+    assembly: the bound's lowest mass share)."""
+    values = {"m_share": families.VALVE_UNKNOWNS[0].lower, "D_piston": 0.0822, "D_stem": 0.03}
     assert families.valve_parameters(values).x_c > 0.0
     with pytest.raises(ValueError, match="preload"):
         families.valve_parameters(dict(values, D_piston=0.0815))
@@ -233,10 +235,11 @@ def test_null_span_reaches_the_first_bound():
     fit = identify.FitResult(family="first_order_rise", theta=np.array(calibrate.STARTS[
         "first_order_rise"][0]), residuals=np.zeros(1), figures={}, cost=0.0,
         jacobian=np.zeros((1, 5)), evaluations=0, message="", start=(), keys=())
-    direction = np.array([1.0, 0.0, 0.0, 0.0, 0.0])  # ln m only
+    direction = np.array([1.0, 0.0, 0.0, 0.0, 0.0])  # ln m_share only
     lo, hi = uncertainty.null_span(fit, direction)
-    m = fit.theta[0]
-    assert m * math.exp(lo) == pytest.approx(1.5) and m * math.exp(hi) == pytest.approx(15.0)
+    share, bounds = fit.theta[0], families.VALVE_UNKNOWNS[0]
+    assert share * math.exp(lo) == pytest.approx(bounds.lower)
+    assert share * math.exp(hi) == pytest.approx(bounds.upper)
 
 
 def test_the_calibration_layer_imports_no_presentation():

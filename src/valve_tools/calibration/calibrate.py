@@ -30,9 +30,10 @@ import numpy as np
 
 from valve_model import STANDARD_UPSTREAM_PRESSURE
 
-from valve_tools.calibration import families, identify, lp_bound, objective, plausibility, uncertainty
+from valve_tools.calibration import (alternatives, crossval, derivations, families, figure_table,
+                                     identify, model_form, objective, plausibility, pneumatics,
+                                     uncertainty)
 from valve_tools.running.fmu_run import REFERENCE_CSV
-from valve_tools.figures.reference import TABLE_3, TABLE_3_WITHHELD
 
 EXAMPLE_CSV = REFERENCE_CSV
 INTERNAL_STEP = families.CALIBRATION_STEP  # s, the RK4 step of the calibration's runs
@@ -42,172 +43,21 @@ INTERNAL_STEP = families.CALIBRATION_STEP  # s, the RK4 step of the calibration'
 #: (``valve-calibrate --generic-starts`` fits from the generic ones, about an hour), so
 #: that the default run polishes from there within its time budget.
 STARTS = {
-    "first_order_rise": ([6.80672, 0.0853958, 0.0462132, 3.9842e+06, 0.215765],),
-    "two_stage_rise": ([10.2311, 0.0926171, 0.0375869, 1.68332e+06, 0.00436602, 7.38675e+06, 0.379816],),
-    "chamber_filling": ([3.61866, 0.0926642, 0.0485946, 4.35652e+06, 0.000461856, 7.57907e-06],),
+    "first_order_rise": ([0.845546, 0.0853684, 0.0461625, 3.98557e+06, 0.215771],),
+    "two_stage_rise": ([0.999406, 0.0977134, 0.047781, 1.73047e+06, 0.00305477, 7.00962e+06, 0.376726],),
+    "chamber_filling": ([0.375578, 0.0927344, 0.0485654, 4.35245e+06, 0.000454483, 7.6732e-06],),
 }
 GENERIC_STARTS = {
-    "first_order_rise": ([4.17, 0.0900, 0.0464, 49.4e5, 0.285],),
-    "two_stage_rise": ([5.0, 0.086, 0.045, 25e5, 0.05, 40e5, 0.4],),
-    "chamber_filling": ([4.0, 0.095, 0.045, 38e5, 2e-4, 1.86e-5],),
+    "first_order_rise": ([0.5, 0.0900, 0.0464, 49.4e5, 0.285],),
+    "two_stage_rise": ([0.6, 0.086, 0.045, 25e5, 0.05, 40e5, 0.4],),
+    "chamber_filling": ([0.5, 0.095, 0.045, 38e5, 2e-4, 1.86e-5],),
 }
 MAX_NFEV = 20  # residual evaluations per family from STARTS (each with its Jacobian)
-PARETO_WEIGHTS = (0.3, 3.0, 10.0, 30.0)  # weight of the first figure of the front
-PARETO_NFEV = 3  # evaluations of each reweighted refit, from the optimum
 SLOPE_CAPS = (150.0, 200.0, 300.0, 500.0, 1000.0, 2000.0, 5000.0)  # bar/s, LP table
 
 
 def _log(message):
     print(message, file=sys.stderr, flush=True)
-
-
-def information_criteria(fit):
-    """(chi2, AIC, BIC): chi2 = 3 sum r^2, rounding errors uniform within half a digit."""
-    n, p = fit.residuals.size, fit.theta.size
-    chi2 = 3.0 * float(fit.residuals @ fit.residuals)
-    return chi2, chi2 + 2.0 * p, chi2 + p * math.log(n)
-
-
-def predictions(fit, pool, log=_log):
-    """Withheld Table 3 rows: value at the optimum, d value / d ln theta, both readings."""
-    family = fit.family
-    z0 = identify.to_unit(family, fit.theta)
-    points = [z0] + [z0 + np.eye(z0.size)[j] * (identify.DIFF_STEP if z0[j] + identify.DIFF_STEP
-                                                 <= 1.0 else -identify.DIFF_STEP)
-                     for j in range(z0.size)]
-    jobs = [(family, identify.from_unit(family, z)) for z in points]
-    results = pool.map(_withheld_figures, jobs) if pool is not None else [
-        _withheld_figures(job) for job in jobs]
-    base = results[0]
-    dz = np.array([points[j + 1][j] - z0[j] for j in range(z0.size)])
-    dlog_dz = uncertainty.dlog_dz(family, fit.theta)
-    out = {}
-    for key in base:
-        grad = np.array([(results[j + 1][key] - base[key]) / dz[j] for j in range(z0.size)])
-        out[key] = {"value": base[key], "gradient_log": (grad / dlog_dz).tolist()}
-    log(f"  predictions: {len(jobs)} evaluations")
-    return out
-
-
-def _withheld_figures(job):
-    """Every Table 3 row that is withheld or has a second reading, at one point (SI theta)."""
-    family, theta = job
-    try:
-        cand = families.candidate(family, theta)
-    except ValueError:  # outside what the model accepts (e.g. no preload): no figures
-        return {}
-    base = objective.opening(cand.params, cand.history)
-    figs = {}
-    springs = [r for r in TABLE_3_WITHHELD if r.quantity == "k"]
-    for hold in ("x_c", "preload"):
-        for key, value in objective.table3_effects(cand.params, cand.history, springs,
-                                                   spring_hold=hold, base=base).items():
-            figs[f"{key}:{hold}"] = value
-    upstream = [r for r in TABLE_3 if r.quantity == "p_upstream"]
-    for basis in ("absolute", "gauge"):
-        for key, value in objective.table3_effects(cand.params, cand.history, upstream,
-                                                   upstream_basis=basis, base=base).items():
-            figs[f"{key}:{basis}"] = value
-    others = [r for r in TABLE_3_WITHHELD if r.quantity in ("x_air", "rho_oil")]
-    figs.update(objective.table3_effects(cand.params, cand.history, others, base=base))
-    return figs
-
-
-def _reweighted_step(fit, index, weight):
-    """Linearised refit from the optimum with residual ``index`` weighted by ``weight``
-    (combinations the figures leave free, ``uncertainty.CUTOFF``, are not moved)."""
-    scale = np.ones(fit.residuals.size)
-    scale[index] = math.sqrt(weight)
-    dlog = uncertainty.dlog_dz(fit.family, fit.theta)
-    J = fit.jacobian / dlog[None, :] * scale[:, None]
-    s = np.linalg.svd(J, compute_uv=False)
-    step_log = -np.linalg.pinv(J, rcond=min(1.0, uncertainty.CUTOFF / s[0])) @ (
-        fit.residuals * scale)
-    return np.clip(identify.to_unit(fit.family, fit.theta) + step_log / dlog, 0.0, 1.0)
-
-
-#: The figure whose trade-off the Pareto front shows: Table 2's 1.31 m/s, the figure that
-#: the linear programme says a smooth history cannot meet together with Table 4's 0.024 s.
-PARETO_FIGURE = "rate_end_phase1_4mm"
-
-
-def pareto_keys(fit, first=PARETO_FIGURE):
-    """``first`` and the figure whose residual grows most (linearised) when ``first`` is
-    weighted ten times: the one it pulls hardest against at the optimum."""
-    keys = list(fit.keys)
-    free = [i for i, k in enumerate(keys) if not k.startswith("duration_4mm")
-            and not k.startswith("duration_2mm")]
-    a = keys.index(first)
-    dz = _reweighted_step(fit, a, 10.0) - identify.to_unit(fit.family, fit.theta)
-    grown = np.abs(fit.residuals + fit.jacobian @ dz) - np.abs(fit.residuals)
-    b = max((i for i in free if i != a), key=lambda i: grown[i])
-    return keys[a], keys[b]
-
-
-def pareto(fit, pool, weights=PARETO_WEIGHTS, max_nfev=PARETO_NFEV):
-    """Points of the trade-off between the two figures of ``pareto_keys``: the fit rerun
-    from its optimum with the first figure's residual weighted (``identify.fit``, at most
-    ``max_nfev`` evaluations each): [(A, B, weight of A)], and the keys."""
-    ka, kb = pareto_keys(fit)
-    index = list(fit.keys).index(ka)
-    points = [(fit.figures[ka], fit.figures[kb], 1.0)]
-    for w in weights:
-        scale = np.ones(len(fit.keys))
-        scale[index] = math.sqrt(w)
-        refit = identify.fit(fit.family, [fit.theta], pool=pool, keys=fit.keys,
-                             max_nfev=max_nfev, scale=scale)
-        if refit.figures is not None:
-            points.append((refit.figures[ka], refit.figures[kb], w))
-    return points, (ka, kb)
-
-
-NULL_POINTS = (-0.2, -0.06, -0.02, 0.02, 0.06, 0.2)  # fractions of the span inside the bounds
-
-
-def cost_threshold(fit):
-    """Largest cost rise still compatible with the figures: 1.92 s^2 (a chi-square of one
-    degree of freedom at 95 %, 3.84 / 2, in residuals scaled by the misfit s >= 1)."""
-    return 1.92 * max(uncertainty.misfit_scale(fit), 1.0) ** 2
-
-
-def null_scan(fit, evaluator, pool):
-    """The full model along the weakest combination the figures leave free (if any):
-    [{"t": move of ln theta, "theta": SI, "cost": cost, "withheld": {key: value}}]."""
-    null = uncertainty.null_directions(fit)
-    if not null.size:
-        return []
-    direction = null[-1]
-    lo, hi = uncertainty.null_span(fit, direction)
-    ts = [f * (hi if f > 0 else -lo) for f in NULL_POINTS]
-    thetas = [fit.theta * np.exp(t * direction) for t in ts]
-    thetas = [np.clip(th, [u.lower for u in families.unknowns(fit.family)],
-                      [u.upper for u in families.unknowns(fit.family)]) for th in thetas]
-    results = evaluator.many([identify.to_unit(fit.family, th) for th in thetas])
-    jobs = [(fit.family, th) for th in thetas]
-    withheld = pool.map(_withheld_figures, jobs) if pool is not None else [
-        _withheld_figures(j) for j in jobs]
-    limit = fit.cost + cost_threshold(fit)
-    return [{"t": float(t), "theta": th.tolist(), "cost": 0.5 * float(r @ r),
-             "figures": figs, "withheld": w, "refused": figs is None,
-             "valid": figs is not None and 0.5 * float(r @ r) <= limit}
-            for t, th, (r, figs), w in zip(ts, thetas, results, withheld)]
-
-
-def lp_table(fit, caps=SLOPE_CAPS):
-    """[(slope cap bar/s, smallest rate at 15 mm m/s)] for the fit's m, A_piston, supply."""
-    params = families.candidate(fit.family, fit.theta).params
-    w = math.sqrt(params.k / params.m)
-    p_supply = fit.values.get("p_supply", 50e5)
-    p_crack = params.p_ambient + params.crack_pressure_gauge()
-    u_max = params.A_piston * (p_supply - p_crack) / params.m
-    rows = []
-    for cap in caps + (math.inf,):
-        rate = None if math.isinf(cap) else params.A_piston * cap * 1e5 / params.m
-        v, t1, _ = lp_bound.minimum_rate(w, dt=2.5e-4, rate_cap=rate, u_max=u_max,
-                                         t1_grid=np.arange(0.010, 0.0236, 0.0005))
-        rows.append((cap, v, t1))
-    return rows, {"m": params.m, "A_piston": params.A_piston, "p_supply": p_supply,
-                  "u_max": u_max, "omega": w}
 
 
 def write_command_csv(history, path, stop_time=1.5, step=1e-3, times=None):
@@ -242,19 +92,6 @@ def fit_families(pool, families_to_fit=families.FAMILIES, starts=None, max_nfev=
     return fits
 
 
-def compare_families(fits):
-    """({family: cost, chi2, AIC, BIC, unknowns, figures, ...}, the family of least BIC)."""
-    comparison = {}
-    for family, fit in fits.items():
-        chi2, aic, bic = information_criteria(fit)
-        comparison[family] = {"cost": fit.cost, "chi2": chi2, "aic": aic, "bic": bic,
-                              "unknowns": fit.values, "on_bound": fit.on_bound(),
-                              "figures": fit.figures, "residuals": fit.residuals.tolist(),
-                              "evaluations": fit.evaluations, "message": fit.message,
-                              "starts": fit.history}
-    return comparison, min(fits, key=lambda f: comparison[f]["bic"])
-
-
 def _timed(timing, name, function, *args):
     t0 = time.perf_counter()
     out = function(*args)
@@ -262,23 +99,31 @@ def _timed(timing, name, function, *args):
     return out
 
 
-def analyse_chosen(fit, pool, log=_log, timing=None):
-    """Profiles, Pareto front, withheld predictions and the free combination's scan of the
-    chosen fit (the full model at every point), as a dict."""
-    timing = {} if timing is None else timing
+def analyse_chosen(fit, fits, pool, timing):
+    """What the chosen fit is analysed with, the full model at every point: cost profiles,
+    the Pareto front, the withheld predictions (values and sensitivities), the free
+    combination's scan, and the withheld entries at every alternative."""
     evaluator = identify.Evaluator(fit.family, fit.keys, pool)
     prof = _timed(timing, "profiles", uncertainty.profiles, fit, evaluator)
-    front, front_keys = _timed(timing, "pareto", pareto, fit, pool)
-    preds = _timed(timing, "predictions", predictions, fit, pool, log)
-    scan = _timed(timing, "unidentified combination", null_scan, fit, evaluator, pool)
-    return {"profiles": prof, "pareto": front, "pareto_keys": front_keys,
-            "predictions": preds, "null_scan": scan}
+    front, front_keys = _timed(timing, "pareto", alternatives.pareto_points, fit, evaluator)
+    preds = _timed(timing, "predictions", alternatives.predictions, fit, pool)
+    scan = _timed(timing, "unidentified combination", alternatives.null_scan, fit, evaluator,
+                  pool)
+    jobs = {f"family {f}": (f, other.theta) for f, other in fits.items() if f != fit.family}
+    jobs.update({f"Pareto x{p['weight']:g}": (fit.family, np.array(p["theta"]))
+                 for p in front[1:] if p["valid"]})
+    values = _timed(timing, "alternatives", alternatives._map, pool,
+                    alternatives.withheld_figures, list(jobs.values()))
+    withheld = dict(zip(jobs, values))
+    withheld.update({f"free {p['t']:+.3g}": p["withheld"] for p in scan if p["valid"]})
+    return {"profiles": prof, "pareto_points": front, "pareto_keys": front_keys,
+            "predictions": preds, "null_scan": scan, "alternatives": withheld}
 
 
 def uncertainty_summary(fit, profiles, scan):
-    """(uncertainty dict, bootstrap replicates of delta ln theta, misfit scale) of a fit:
-    singular values, verdicts, ranges of the unknowns (rounding, misfit, along the free
-    combination; SI), the profiles and the scan."""
+    """(uncertainty dict, bootstrap replicates of delta ln theta) of a fit: singular
+    values, verdicts, ranges of the unknowns (rounding, misfit, along the free
+    combination; SI), the discrepancy of each class of figures, the profiles."""
     _, sv, vt = uncertainty.sensitivity(fit)
     reps = uncertainty.bootstrap(fit)
     scale = uncertainty.misfit_scale(fit)
@@ -288,28 +133,24 @@ def uncertainty_summary(fit, profiles, scan):
         "verdicts": uncertainty.verdicts(fit), "misfit_scale": scale,
         "ranges_rounding": uncertainty.ranges(fit, reps),
         "ranges_misfit": uncertainty.ranges(fit, reps, scale=max(scale, 1.0)),
+        "discrepancy": model_form.discrepancy(fit),
         "profiles": profiles, "bootstrap": {"replicates": uncertainty.N_BOOTSTRAP,
                                             "seed": uncertainty.SEED},
     }
-    return unc, reps, scale
+    unc.update(scan_summary(fit, scan))
+    return unc, reps
 
 
-def attach_prediction_ranges(preds, reps, scale, scan):
-    """Add to each prediction its ranges (fractions): rounding, misfit, along the free
-    combination (the scan's valid points) and all of them together."""
-    for key, pred in preds.items():
-        grad = np.array(pred["gradient_log"])
-        pred["range_rounding"] = [pred["value"] + d for d in uncertainty.propagate(grad, reps)]
-        pred["range_misfit"] = [pred["value"] + d for d in
-                                uncertainty.propagate(grad, reps, max(scale, 1.0))]
-        # along the combination the figures leave free, as far as the bounds allow
-        along = [pred["value"]] + [p["withheld"][key] for p in scan
-                                   if p["valid"] and p["withheld"].get(key) is not None]
-        pred["range_unidentified"] = [min(along), max(along)]
-        pred["range"] = [min(pred["range_misfit"][0], min(along) + pred["range_misfit"][0]
-                             - pred["value"]),
-                         max(pred["range_misfit"][1], max(along) + pred["range_misfit"][1]
-                             - pred["value"])]
+def prediction_ranges(fit, raw, reps, withheld):
+    """{withheld key: ``model_form.predict``} from the values and sensitivities at the
+    optimum (``raw``) and the withheld entries at every alternative (``withheld``)."""
+    disc = model_form.discrepancy(fit)
+    out = {}
+    for key, pred in raw.items():
+        others = {name: values.get(key) for name, values in withheld.items()}
+        out[key] = model_form.predict(pred["value"], pred["gradient_log"], reps,
+                                      model_form.figure_class(key), disc, others)
+    return out
 
 
 def scan_summary(fit, scan):
@@ -325,47 +166,93 @@ def scan_summary(fit, scan):
             "ranges_unidentified": ranges}
 
 
-def plot_data(fits, chosen, candidate):
-    """What the plots need that takes the model to compute: each family's history (chosen
-    first as computed) and the chosen 4 mm run's event instants (s)."""
-    curves = []
-    for family, fit in fits.items():
-        cand = candidate if family == chosen else families.candidate(family, fit.theta)
-        curves.append((families.FAMILY_TITLES[family], family, cand.history, family == chosen))
-    per = objective.opening(candidate.params, candidate.history)
+def hardware(fits, candidates):
+    """{family: {"plausibility": ..., "pneumatics": ...}} of every family's identified set
+    (``plausibility.check``, ``pneumatics.check``; SI)."""
+    return {f: {"plausibility": plausibility.check(candidates[f].params),
+                "pneumatics": pneumatics.check(candidates[f].params, candidates[f].history,
+                                               fit.values["p_supply"])}
+            for f, fit in fits.items()}
+
+
+def paper_derivations(fit, candidate, checks):
+    """The numbers of docs/calibration.md's derivations (``derivations``), the linear
+    programme for the chosen fit's m, A_piston and supply."""
+    params, p_supply = candidate.params, fit.values["p_supply"]
+    line = pneumatics.LINE
+    at_air = line.dead_volume(params.A_piston) + params.A_piston * params.x_air
+    line_slope = pneumatics.rise_rate_limit(line, p_supply, at_air)
+    return {"1": derivations.phase2_rate_2mm(),
+            "2": derivations.phase1_rate_no_oil(params, p_supply, SLOPE_CAPS,
+                                                checks["history_rate_after_crack"], line_slope),
+            "3": derivations.constant_phase2_rates(),
+            "4": derivations.phase2_rate_4mm(params.m, params.A_piston)}
+
+
+def plot_data(fits, chosen, candidates, front, front_keys):
+    """What the plots need that takes the model to compute: each family's history and the
+    chosen 4 mm run's event instants (s); the Pareto front's (A, B, weight) points."""
+    curves = [(families.FAMILY_TITLES[f], f, candidates[f].history, f == chosen) for f in fits]
+    per = objective.opening(candidates[chosen].params, candidates[chosen].history)
     events = [("crack", per["t_open"]), ("oil reaches orifice", per["t_switch"]),
               ("full stroke (4 mm)", per["t_full"])]
+    ka, kb = front_keys
     return {"curves": curves, "events": events,
-            "t_end": min(1.2, (per["t_full"] or 0.4) + 0.45)}
+            "t_end": min(1.2, (per["t_full"] or 0.4) + 0.45),
+            "pareto": [(p["figures"][ka], p["figures"][kb], p["weight"]) for p in front
+                       if p["figures"] is not None]}
+
+
+def cross_validate_stored(record, workers=2, log=_log):
+    """``crossval.cross_validate`` from a stored calibration's fits (no refit of them)."""
+    with Pool(workers) as pool:
+        return crossval.cross_validate(crossval.starts_of(record), pool, log)
 
 
 def run(workers=2, log=_log, families_to_fit=families.FAMILIES, max_nfev=MAX_NFEV,
-        starts=None):
-    """Everything valve-calibrate computes, as a dict (no files written)."""
+        starts=None, cross_validate=False):
+    """Everything valve-calibrate computes, as a dict (no files written); with
+    ``cross_validate`` also ``crossval.cross_validate`` (long)."""
     started = time.perf_counter()
     timing = {}
     with Pool(workers) as pool:
         fits = fit_families(pool, families_to_fit, starts, max_nfev, log, timing)
-        comparison, chosen = compare_families(fits)
+        comparison, chosen = identify.compare_families(fits)
         fit = fits[chosen]
-        analysis = analyse_chosen(fit, pool, log, timing)
+        analysis = analyse_chosen(fit, fits, pool, timing)
+        cv = (_timed(timing, "cross-validation", crossval.cross_validate,
+                     {f: other.theta for f, other in fits.items()}, pool, log)
+              if cross_validate else None)
     t0 = time.perf_counter()
-    scan, preds = analysis["null_scan"], analysis["predictions"]
-    unc, reps, scale = uncertainty_summary(fit, analysis["profiles"], scan)
-    attach_prediction_ranges(preds, reps, scale, scan)
-    unc.update(scan_summary(fit, scan))
-    lp_rows, lp_setting = lp_table(fit)
-    timing["uncertainty and LP"] = time.perf_counter() - t0
-    cand = families.candidate(chosen, fit.theta)
-    plaus = {family: plausibility.check(families.candidate(family, f.theta).params)
-             for family, f in fits.items()}
-    plots = plot_data(fits, chosen, cand)
+    unc, reps = uncertainty_summary(fit, analysis["profiles"], analysis["null_scan"])
+    preds = prediction_ranges(fit, analysis["predictions"], reps, analysis["alternatives"])
+    candidates = {f: families.candidate(f, other.theta) for f, other in fits.items()}
+    checks = hardware(fits, candidates)
+    derivs = paper_derivations(fit, candidates[chosen], checks[chosen]["pneumatics"])
+    timing["uncertainty, hardware, derivations"] = time.perf_counter() - t0
+    plots = plot_data(fits, chosen, candidates, analysis["pareto_points"],
+                      analysis["pareto_keys"])
     timing["total"] = time.perf_counter() - started
-    return {"fits": fits, "comparison": comparison, "chosen": chosen, "candidate": cand,
-            "uncertainty": unc, "predictions": preds, "pareto": analysis["pareto"],
-            "pareto_keys": analysis["pareto_keys"], "pareto_nfev": PARETO_NFEV,
-            "cost_threshold": cost_threshold(fit), "lp": lp_rows, "lp_setting": lp_setting,
-            "plausibility": plaus, "plot_data": plots, "timing": timing}
+    return {"fits": fits, "comparison": comparison, "chosen": chosen,
+            "candidate": candidates[chosen], "uncertainty": unc, "predictions": preds,
+            "pareto": plots["pareto"], "pareto_keys": analysis["pareto_keys"],
+            "pareto_points": analysis["pareto_points"],
+            "cost_threshold": alternatives.cost_threshold(fit), "derivations": derivs,
+            "hardware": checks, "figure_table": figure_table.build(fit.figures, preds),
+            "cross_validation": cv, "plot_data": plots, "timing": timing}
+
+def plain(value):
+    """``value`` with tuples as lists, numpy numbers as Python's and infinities as None
+    (for JSON)."""
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None  # JSON has no infinity: "no limit", "infinite"
+    return value
 
 
 def calibration_record(result):
@@ -374,7 +261,8 @@ def calibration_record(result):
     cand = result["candidate"]
     params = cand.params
     unknowns = families.unknowns(fit.family)
-    return {
+    bound = result["hardware"][fit.family]["plausibility"]["mass"]["bound"]
+    return plain({
         "about": "Identified by valve-calibrate (src/valve_tools/calibration/calibrate.py); see "
                  "docs/calibration.md and docs/calibration-results.md",
         "identified": {"m": params.m, "A_piston": params.A_piston, "A_stem": params.A_stem,
@@ -384,20 +272,28 @@ def calibration_record(result):
         "bounds": {u.name: [u.lower, u.upper] for u in unknowns},
         "on_bound": fit.on_bound(),
         "derived": {"D_piston": fit.values["D_piston"], "D_stem": fit.values["D_stem"],
-                    "x_c": params.x_c, "preload": params.k * params.x_c},
+                    "x_c": params.x_c, "preload": params.k * params.x_c, "m_max": bound},
         "command_pressure": cand.command_block(),
         "internal_step": INTERNAL_STEP,
         "weights": {"rule": "residual = (ours - paper) / (half the last printed digit)",
                     "scales": {t.key: t.scale for t in objective.TARGETS}},
         "figures": fit.figures,
-        "comparison": {f: {k: v for k, v in c.items() if k in ("cost", "chi2", "aic", "bic",
-                                                              "unknowns", "on_bound")}
+        "figure_table": result["figure_table"],
+        "comparison": {f: {k: v for k, v in c.items() if k != "starts"}
                        for f, c in result["comparison"].items()},
+        "pareto": {"keys": result["pareto_keys"], "points": [
+            {"weight": p["weight"], "fraction": p["fraction"], "cost": p["cost"],
+             "valid": p["valid"],
+             "values": [None if p["figures"] is None else p["figures"][k]
+                        for k in result["pareto_keys"]]} for p in result["pareto_points"]]},
+        "cost_threshold": result["cost_threshold"],
+        "run_seconds": result["timing"]["total"] - result["timing"].get("cross-validation", 0.0),
         "uncertainty": {k: v for k, v in result["uncertainty"].items()
                         if k not in ("profiles", "right_singular_vectors")},
-        "predictions": {k: {kk: vv for kk, vv in v.items() if kk != "gradient_log"}
-                        for k, v in result["predictions"].items()},
+        "predictions": result["predictions"],
+        "hardware": result["hardware"],
+        "derivations": result["derivations"],
         "solver": {"method": "scipy.optimize.least_squares (trf), forward-difference "
                              "Jacobian", "message": fit.message,
                    "evaluations": fit.evaluations, "cost": fit.cost},
-    }
+    })

@@ -3,11 +3,16 @@
 ``valve_tools.calibration.calibrate.run`` computes (plain data); this command writes
 
 - ``fmu_src/valve_model/reference_calibration.json`` (``calibrate.calibration_record``): the
-  identified values, the model's and the FMU's defaults;
+  identified values, the model's and the FMU's defaults, the figure table, the predictions
+  with their ranges, the hardware checks and the derivations' numbers;
 - ``examples/reference_command_pressure.csv`` (``calibrate.write_command_csv``): the
   reference command-pressure history for ``fmpy simulate --input-file``;
-- ``docs/calibration-results.md`` and the plots ``docs/img/calibration-*.png``
-  (``calibration_report``).
+- ``docs/calibration-results.md`` and the plots ``docs/img/calibration-*.png``, the generated
+  derivations in ``docs/calibration.md`` and the summary in ``README.md``
+  (``calibration_report``);
+- with ``--cross-validate`` (long: about half an hour on 2 cores) also
+  ``docs/calibration-cross-validation.json``; without, the stored one is shown, marked
+  stale if it started from other fits than this calibration's.
 """
 
 import argparse
@@ -19,11 +24,14 @@ from pathlib import Path
 from valve_model.command import reference_history
 from valve_model.parameters import CALIBRATION_FILE, load_calibration
 
-from valve_tools.calibration import calibrate, identify
+from valve_tools.calibration import calibrate, crossval, identify
 from valve_tools.reporting import calibration_report
 
 REPO = Path(__file__).resolve().parents[3]
 RESULTS_MD = REPO / "docs" / "calibration-results.md"
+METHOD_MD = REPO / "docs" / "calibration.md"
+README = REPO / "README.md"
+CROSS_VALIDATION = REPO / "docs" / "calibration-cross-validation.json"
 IMG = REPO / "docs" / "img"
 
 
@@ -38,6 +46,14 @@ def _parser():
                              "(about an hour)")
     parser.add_argument("--csv-only", action="store_true",
                         help="only rewrite the example CSV from the stored JSON")
+    parser.add_argument("--cross-validate", action="store_true",
+                        help="also cross-validate the ranges on the published figures "
+                             f"(leave one out, refit, predict; writes {CROSS_VALIDATION.name})")
+    parser.add_argument("--cross-validate-only", action="store_true",
+                        help="cross-validate the stored calibration (no refit) and rewrite "
+                             "the documents")
+    parser.add_argument("--render-only", action="store_true",
+                        help="rewrite the documents (not the plots) from the stored files")
     return parser
 
 
@@ -48,6 +64,30 @@ def write_history_csv(record):
                                 times=getattr(history, "times", None))
 
 
+def load_cross_validation(path=CROSS_VALIDATION):
+    """The stored cross-validation (dict), or None."""
+    path = Path(path)
+    return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+
+
+def write_documents(record, cv, result=None):
+    """The results document (and its plots when ``result`` is given), the derivations in
+    docs/calibration.md and the README's summary, from the record and the stored CV."""
+    current = crossval.is_current(cv, record)
+    if result is not None:
+        calibration_report.write_plots(result, IMG)
+    RESULTS_MD.write_text(calibration_report.render(record, cv, current), encoding="utf-8")
+    calibration_report.replace_block(METHOD_MD, "derivations",
+                                     calibration_report.render_derivations(record))
+    calibration_report.replace_block(README, "summary", calibration_report.render_summary(
+        record, cv if current else None))
+
+
+def _store_cv(cv):
+    CROSS_VALIDATION.write_text(json.dumps(calibrate.plain(cv), indent=2) + "\n",
+                                encoding="utf-8")
+
+
 def main(argv=None):
     """Console entry point of ``valve-calibrate`` (exit status 0)."""
     args = _parser().parse_args(argv)
@@ -55,16 +95,23 @@ def main(argv=None):
     if args.csv_only:
         write_history_csv(load_calibration())
         return 0
+    if args.render_only or args.cross_validate_only:
+        record = load_calibration()
+        if args.cross_validate_only:
+            _store_cv(calibrate.cross_validate_stored(record, args.workers, log))
+        write_documents(record, load_cross_validation())
+        return 0
     started = time.perf_counter()
-    if args.generic_starts:
-        result = calibrate.run(args.workers, log, max_nfev=identify.MAX_NFEV,
-                               starts=calibrate.GENERIC_STARTS)
-    else:
-        result = calibrate.run(args.workers, log)
+    starts = calibrate.GENERIC_STARTS if args.generic_starts else None
+    nfev = identify.MAX_NFEV if args.generic_starts else calibrate.MAX_NFEV
+    result = calibrate.run(args.workers, log, max_nfev=nfev, starts=starts,
+                           cross_validate=args.cross_validate)
     record = calibrate.calibration_record(result)
     Path(CALIBRATION_FILE).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
     write_history_csv(record)
-    calibration_report.write(result, record, RESULTS_MD, IMG)
+    if result["cross_validation"] is not None:
+        _store_cv(result["cross_validation"])
+    write_documents(record, load_cross_validation(), result)
     log(f"valve-calibrate: {time.perf_counter() - started:.0f} s; timings "
         + ", ".join(f"{k} {v:.0f} s" for k, v in result["timing"].items()))
     return 0
