@@ -11,7 +11,7 @@ from valve_model.command import ChamberFilling, TwoStageRise, reference_history
 from valve_tools.calibration import (calibrate, crossval, derivations, families, figure_table, model_form,
                                      objective, plausibility, pneumatics)
 from valve_tools.figures.metrics import mean_phase2_rate, phase2_constancy
-from valve_tools.reporting import calibration_cli, calibration_report
+from valve_tools.reporting import calibration_cli, calibration_report, readme
 
 
 def same(a, b, rel=1e-9):
@@ -33,7 +33,7 @@ def stored():
 
 @pytest.fixture(scope="module")
 def stored_cv():
-    return calibration_cli.load_cross_validation()
+    return calibration_report.load_cross_validation()
 
 
 # --- derivations: from the published numbers alone -----------------------------------
@@ -172,8 +172,5 @@ def test_the_documents_are_rendered_from_the_stored_files(stored, stored_cv):
     final = stored_cv["summary"]["range"]
     assert f"cover {final['covered']} of {final['of']} held-out" in results
     method = calibration_cli.METHOD_MD.read_text(encoding="utf-8")
-    assert calibration_report.generated_block(method, "derivations") == \
-        calibration_report.render_derivations(stored)
-    readme = calibration_cli.README.read_text(encoding="utf-8")
-    assert calibration_report.generated_block(readme, "summary") == \
-        calibration_report.render_summary(stored, stored_cv if current else None)
+    assert readme.spans(method)["derivations"] == "\n" + calibration_report.render_derivations(
+        stored)  # the README's summary: tests/test_readme.py (a fact of the model)

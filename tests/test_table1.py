@@ -90,3 +90,14 @@ def test_the_fmus_phase_2_rate_is_the_calibrations(reference_runs, case):
     assert figures[f"constancy_phase2_{case}"] == pytest.approx(
         calibration[f"constancy_phase2_{case}"], rel=1e-3)
     assert 0.0 < figures[f"rate_phase2_5ms_{case}"] < figures[f"rate_phase2_{case}"]
+
+
+def test_the_fmus_table_2_is_the_figure_table_the_documents_quote(reference_runs):
+    """The README's summary and the calibration documents quote the stored figure table
+    (``calibration.figure_table``, from the model's exact events); the FMU's own runs give
+    the same Table 2 within the step study's criterion, 0.05 %."""
+    from valve_model import load_calibration
+    figures, _ = reference_runs
+    rows = {r["key"]: r for r in load_calibration()["figure_table"]["rows"]}
+    for key in ("rate_end_phase1_4mm", "rate_phase2_4mm", "rate_phase2_2mm"):
+        assert figures[key] == pytest.approx(rows[key]["ours"], rel=5e-4), key

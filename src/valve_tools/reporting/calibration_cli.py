@@ -25,13 +25,13 @@ from valve_model.command import reference_history
 from valve_model.parameters import CALIBRATION_FILE, load_calibration
 
 from valve_tools.calibration import calibrate, crossval, identify
-from valve_tools.reporting import calibration_report
+from valve_tools.reporting import calibration_report, readme
 
 REPO = Path(__file__).resolve().parents[3]
 RESULTS_MD = REPO / "docs" / "calibration-results.md"
 METHOD_MD = REPO / "docs" / "calibration.md"
 README = REPO / "README.md"
-CROSS_VALIDATION = REPO / "docs" / "calibration-cross-validation.json"
+CROSS_VALIDATION = calibration_report.CROSS_VALIDATION
 IMG = REPO / "docs" / "img"
 
 
@@ -64,12 +64,6 @@ def write_history_csv(record):
                                 times=getattr(history, "times", None))
 
 
-def load_cross_validation(path=CROSS_VALIDATION):
-    """The stored cross-validation (dict), or None."""
-    path = Path(path)
-    return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
-
-
 def write_documents(record, cv, result=None):
     """The results document (and its plots when ``result`` is given), the derivations in
     docs/calibration.md and the README's summary, from the record and the stored CV."""
@@ -77,10 +71,13 @@ def write_documents(record, cv, result=None):
     if result is not None:
         calibration_report.write_plots(result, IMG)
     RESULTS_MD.write_text(calibration_report.render(record, cv, current), encoding="utf-8")
-    calibration_report.replace_block(METHOD_MD, "derivations",
-                                     calibration_report.render_derivations(record))
-    calibration_report.replace_block(README, "summary", calibration_report.render_summary(
-        record, cv if current else None))
+    _rewrite(METHOD_MD, {"derivations": "\n" + calibration_report.render_derivations(record)})
+    _rewrite(README, {"calibration_summary": readme.calibration_summary(record)})
+
+
+def _rewrite(path, facts):
+    """Rewrite the spans ``<!--fact:NAME-->...<!--/fact-->`` of ``facts`` in the file."""
+    path.write_text(readme.rewrite(path.read_text(encoding="utf-8"), facts), encoding="utf-8")
 
 
 def _store_cv(cv):
@@ -99,7 +96,7 @@ def main(argv=None):
         record = load_calibration()
         if args.cross_validate_only:
             _store_cv(calibrate.cross_validate_stored(record, args.workers, log))
-        write_documents(record, load_cross_validation())
+        write_documents(record, calibration_report.load_cross_validation())
         return 0
     started = time.perf_counter()
     starts = calibrate.GENERIC_STARTS if args.generic_starts else None
@@ -111,7 +108,7 @@ def main(argv=None):
     write_history_csv(record)
     if result["cross_validation"] is not None:
         _store_cv(result["cross_validation"])
-    write_documents(record, load_cross_validation(), result)
+    write_documents(record, calibration_report.load_cross_validation(), result)
     log(f"valve-calibrate: {time.perf_counter() - started:.0f} s; timings "
         + ", ".join(f"{k} {v:.0f} s" for k, v in result["timing"].items()))
     return 0
