@@ -74,17 +74,22 @@ def width(pred, level):
 
 
 def summary(folds):
-    """{level: {"covered": n, "of": n, "coverage": fraction, "median_width": ...,
-    "widths": {class: [..]}}} over the folds."""
+    """{level: {"covered": n, "of": n, "coverage": fraction, "median_width": {class: w},
+    "by_class": {class: {"covered": n, "of": n}}}} over the folds (widths as ``width``)."""
     out = {}
     for level in LEVELS:
         hits = [f["covered"][level] for f in folds]
         widths = {k: [width(f, level) for f in folds if f["class"] == k]
                   for k in model_form.CLASSES}
+        by_class = {k: {"covered": sum(1 for f in folds if f["class"] == k
+                                       and f["covered"][level]),
+                        "of": sum(1 for f in folds if f["class"] == k)}
+                    for k in model_form.CLASSES}
         out[level] = {"covered": int(sum(hits)), "of": len(hits),
                       "coverage": float(np.mean(hits)) if hits else None,
                       "median_width": {k: float(np.median(v)) if v else None
-                                       for k, v in widths.items()}}
+                                       for k, v in widths.items()},
+                      "by_class": by_class}
     return out
 
 

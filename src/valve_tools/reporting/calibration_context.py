@@ -221,16 +221,26 @@ def cross_validation(cv, current=True):
     for level, name in names.items():
         s = cv["summary"][level]
         w = s["median_width"]
+        c = s["by_class"]
         summary.append((name, f"{s['covered']} of {s['of']}", f"{100 * s['coverage']:.0f} %",
+                        f"{c['table3']['covered']} of {c['table3']['of']}",
                         "-" if w["table3"] is None else f"{100 * w['table3']:.2f} pp",
+                        f"{c['relative']['covered']} of {c['relative']['of']}",
                         "-" if w["relative"] is None else f"{100 * w['relative']:.0f} %"))
     final = cv["summary"]["range"]
     missed = [objective.TARGETS_BY_KEY[f["key"]].label for f in cv["folds"]
               if not f["covered"]["range"]]
+    misfit = cv["summary"]["range_misfit"]
+    t3 = final["by_class"]["table3"]
     verdict = (f"The published ranges cover {final['covered']} of {final['of']} held-out "
                f"figures ({100 * final['coverage']:.0f} %): the target of 90 % is "
-               + ("met." if final["coverage"] >= 0.9 else "**not met**.")
-               + ("" if not missed else " Missed: " + "; ".join(missed) + "."))
+               + ("met" if final["coverage"] >= 0.9 else "**not met**")
+               + f"; Table 3's entries, the class of the withheld predictions, {t3['covered']} "
+               f"of {t3['of']}." + ("" if not missed else " Missed: " + "; ".join(missed) + ".")
+               + f" Against rounding and misfit alone the model form covers "
+               f"{final['covered'] - misfit['covered']} more and widens the median Table 3 "
+               f"range from {100 * misfit['median_width']['table3']:.2f} to "
+               f"{100 * final['median_width']['table3']:.2f} pp.")
     return {"present": True, "rows": rows, "summary": summary, "verdict": verdict,
             "folds": len(cv["folds"]), "nfev": cv["nfev"],
             "seconds": f"{cv['seconds'] / 60:.0f} minutes on 2 cores",
