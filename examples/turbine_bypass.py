@@ -262,11 +262,15 @@ def plot(runs, path, plant=Plant()):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"))
-    parser.add_argument("--stop", type=float, default=4.0, help="s of each run")
-    parser.add_argument("--step", type=float, default=1e-3, help="communication step, s")
-    parser.add_argument("--output", type=Path, default=Path("turbine-bypass-out"))
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
+    parser.add_argument("--fmu", default=str(ROOT / "valve.fmu"),
+                        help="the valve FMU (default: valve.fmu in the repository)")
+    parser.add_argument("--stop", type=float, default=4.0,
+                        help="stop time of each run, s (default %(default)g)")
+    parser.add_argument("--step", type=float, default=1e-3,
+                        help="communication step, s (default %(default)g)")
+    parser.add_argument("--output", type=Path, default=Path("turbine-bypass-out"),
+                        help="folder for the CSV and the plot (default %(default)s)")
     args = parser.parse_args(argv)
     runs, notes = run(args.fmu, stop=args.stop, step=args.step)
     args.output.mkdir(parents=True, exist_ok=True)

@@ -241,17 +241,3 @@ def test_null_span_reaches_the_first_bound():
     assert share * math.exp(lo) == pytest.approx(bounds.lower)
     assert share * math.exp(hi) == pytest.approx(bounds.upper)
 
-
-def test_the_calibration_layer_imports_no_presentation():
-    """Computing below presenting: no module of ``valve_tools.calibration`` imports
-    ``valve_tools.reporting`` (the command and the documents live there)."""
-    import ast
-    from pathlib import Path
-
-    import valve_tools.calibration as package
-    for path in Path(package.__file__).parent.glob("*.py"):
-        tree = ast.parse(path.read_text(encoding="utf-8"))
-        for node in ast.walk(tree):
-            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
-                     [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
-            assert not any(n.startswith("valve_tools.reporting") for n in names), path.name

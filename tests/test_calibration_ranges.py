@@ -11,7 +11,8 @@ from valve_model.command import ChamberFilling, TwoStageRise, reference_history
 from valve_tools.calibration import (calibrate, crossval, derivations, families, figure_table, model_form,
                                      objective, plausibility, pneumatics)
 from valve_tools.figures.metrics import mean_phase2_rate, phase2_constancy
-from valve_tools.reporting import calibration_cli, calibration_report, readme
+from valve_tools.cli import calibrate as calibration_cli
+from valve_tools.reporting import calibration_report, readme
 
 
 def same(a, b, rel=1e-9):

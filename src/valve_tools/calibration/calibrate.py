@@ -12,7 +12,7 @@ FMU's defaults, with the reference command-pressure history ``command_pressure``
 for ``fmpy simulate --input-file`` (``examples/reference_command_pressure.csv``; columns
 time, p_command, p_upstream; absolute Pa).
 
-The console command ``valve-calibrate`` (``valve_tools.reporting.calibration_cli``) runs
+The console command ``valve-calibrate`` (``valve_tools.cli.calibrate``) runs
 this, writes those files and renders ``docs/calibration-results.md`` with its plots.
 
 Deterministic: fixed start points, a seeded bootstrap, cached evaluations. Both cores are

@@ -99,6 +99,7 @@ class OpeningFigures:
     constancy_phase2: Optional[float] = None
 
     def as_dict(self):
+        """The figures as a dict (SI: s, Pa gauge, m/s; None where an event did not occur)."""
         return dict(self.__dict__)
 
 

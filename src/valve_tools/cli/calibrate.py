@@ -27,7 +27,7 @@ from valve_model.parameters import CALIBRATION_FILE, load_calibration
 from valve_tools.calibration import calibrate, crossval, identify
 from valve_tools.reporting import calibration_report, readme
 
-REPO = Path(__file__).resolve().parents[3]
+REPO = Path(__file__).resolve().parents[3]  # src/valve_tools/cli/calibrate.py
 RESULTS_MD = REPO / "docs" / "calibration-results.md"
 METHOD_MD = REPO / "docs" / "calibration.md"
 README = REPO / "README.md"
