@@ -106,7 +106,7 @@ def test_table_numbers_match_a_direct_measurement(quick_report, valve_fmu):
         if case == "4mm":
             measured.update(crack_pressure_4mm=fig.crack_pressure,
                             rate_end_phase1_4mm=fig.rate_end_phase1,
-                            rate_phase2_4mm=fig.rate_phase2_after_switch)
+                            rate_phase2_4mm=fig.rate_phase2)  # the mean over phase 2
     for key, value in measured.items():
         ref = ALL_FIGURES[key]
         scale, digits = {"Pa": (1e-5, 4), "s": (1.0, 5), "m/s": (1.0, 4)}[ref.unit]

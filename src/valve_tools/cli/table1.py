@@ -39,13 +39,15 @@ def main(argv=None):
     print(console_table("Table 1: crack pressure (gauge) and opening duration",
                         comparison_rows(figures, TABLE_1_KEYS)))
     print()
-    print(console_table(f"Table 2: opening rates (phase 2: the velocity {RATE_DELAY * 1e3:g} ms "
-                        f"after the switch, as the calibration reads it)",
-                        comparison_rows(figures, TABLE_2_KEYS)))
-    means = ", ".join(f"{fixed(figures[f'rate_phase2_mean_{c}'], 1.0, 4)} m/s ({c})"
-                      for c in ORIFICES)
-    print(f"mean phase-2 rates, x_air -> x_stroke: {means} (docs/calibration.md: why Table 2's "
-          f"are not means)")
+    print(console_table("Table 2: opening rates (phase 2: the mean rate over phase 2, as the "
+                        "paper's text reads it)", comparison_rows(figures, TABLE_2_KEYS)))
+    second = ", ".join(f"{fixed(figures[f'rate_phase2_5ms_{c}'], 1.0, 4)} m/s ({c})"
+                       for c in ORIFICES)
+    constancy = ", ".join(f"{fixed(figures[f'constancy_phase2_{c}'], 1.0, 2)} ({c})"
+                          for c in ORIFICES)
+    print(f"second reading, the velocity {RATE_DELAY * 1e3:g} ms after the switch: {second}; "
+          f"constancy (rate at the end of phase 2 over that start): {constancy}, where the "
+          f"text says constant (docs/calibration.md, derivations 1, 3 and 4)")
     failures = acceptance_failures(figures)
     print()
     if failures:

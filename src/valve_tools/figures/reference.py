@@ -34,8 +34,8 @@ TABLE_2 = (
                     1.31, 1.1),
     PublishedFigure("rate_end_phase1_2mm", "Table 2", "rate at end of phase 1, 2 mm", "m/s",
                     1.31, 1.08),
-    PublishedFigure("rate_phase2_4mm", "Table 2", "rate during phase 2, 4 mm", "m/s", 0.08, 0.09),
-    PublishedFigure("rate_phase2_2mm", "Table 2", "rate during phase 2, 2 mm", "m/s", 0.02, 0.02),
+    PublishedFigure("rate_phase2_4mm", "Table 2", "mean rate during phase 2, 4 mm", "m/s", 0.08, 0.09),
+    PublishedFigure("rate_phase2_2mm", "Table 2", "mean rate during phase 2, 2 mm", "m/s", 0.02, 0.02),
 )
 TABLE_4 = (
     PublishedFigure("duration_no_oil", "Table 4", "opening duration, no oil, 4 mm", "s", 0.024),

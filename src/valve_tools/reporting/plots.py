@@ -172,7 +172,7 @@ def velocity_figure(cases, path, paper_rates=None):
                 ax.hlines(figures.rate_phase2, figures.t_switch, figures.t_full,
                           color="#1f3f9f", ls="-.", lw=1.2, zorder=4)
             read = getattr(figures, "rate_phase2_after_switch", None)
-            if read is not None:  # Table 2's reading (metrics.RATE_DELAY after the switch)
+            if read is not None:  # second reading (metrics.RATE_DELAY after the switch)
                 ax.plot([figures.t_switch + RATE_DELAY], [read], "D", color="#1f3f9f", ms=5,
                         zorder=5)
             if paper and figures.t_switch is not None:
@@ -183,10 +183,10 @@ def velocity_figure(cases, path, paper_rates=None):
                 top = max(float(v2.max()) if v2.size else 0.0, paper[1] if paper else 0.0,
                           figures.rate_phase2 or 0.0)
                 ax.set_ylim(-0.05 * top, 1.25 * top)
-                ax.set_title(f"({letter}) phase 2 enlarged:\n{_fmt(read, '.4f')} m/s "
-                             f"{RATE_DELAY * 1e3:g} ms after the switch, mean "
-                             f"{_fmt(figures.rate_phase2, '.4f')} m/s (paper sim. "
-                             f"{paper[1]:g})" if paper else f"({letter}) phase 2 enlarged",
+                ax.set_title(f"({letter}) phase 2 enlarged:\nmean "
+                             f"{_fmt(figures.rate_phase2, '.4f')} m/s (paper sim. {paper[1]:g}), "
+                             f"{_fmt(read, '.4f')} m/s {RATE_DELAY * 1e3:g} ms after the switch"
+                             if paper else f"({letter}) phase 2 enlarged",
                              fontsize=9)
             else:
                 if figures.t_switch is not None and figures.rate_end_phase1 is not None:
@@ -207,9 +207,9 @@ def velocity_figure(cases, path, paper_rates=None):
              Line2D([], [], color="#1f3f9f", marker="o", ls="", ms=5,
                     label="rate at end of phase 1 (arrival at x_air), this FMU"),
              Line2D([], [], color="#1f3f9f", ls="-.", lw=1.2,
-                    label="mean rate of phase 2, this FMU"),
+                    label="mean rate of phase 2 (Table 2's reading), this FMU"),
              Line2D([], [], color="#1f3f9f", marker="D", ls="", ms=5,
-                    label="rate 5 ms after the switch (Table 2's reading), this FMU"),
+                    label="rate 5 ms after the switch (second reading), this FMU"),
              Line2D([], [], color="#b00020", marker="s", mfc="none", ls="", ms=7,
                     label="paper Table 2 (sim.): rate at end of phase 1"),
              Line2D([], [], color="#b00020", ls=":", lw=1.6,

@@ -31,7 +31,7 @@ from pathlib import Path
 
 from valve_tools.figures.estimates import stiffness_limit
 from valve_tools.figures.reference import ALL_FIGURES, CASES, TABLE_3, TABLE_3_ROWS
-from valve_tools.reporting import tables
+from valve_tools.reporting import calibration_context, tables
 from valve_tools.reporting.render import render_document
 from valve_tools.running import bundle
 from valve_tools.studies import provenance
@@ -183,6 +183,8 @@ def document_context(ctx):
         "findings": report_findings(ctx["figures"], runs, ctx["per_case"], ctx["study"]),
         "calibration_differs": repo_cal is not None and repo_cal != ctx["bundled"],
         "csv_out_of_step": ctx["csv_mismatch"] > 1e-3 * 1e5,
+        "derivations": (calibration_context.derivations(ctx["bundled"])
+                        if "derivations" in ctx["bundled"] else None),
         "metric_definitions": metric_definitions(), "stiffness_limit": stiffness_limit(),
         "PAPER_STEP": PAPER_STEP, "ALL_FIGURES": ALL_FIGURES, "TABLE_3": TABLE_3,
         "TABLE_3_ROWS": TABLE_3_ROWS, "TABLE3_READINGS": TABLE3_READINGS,

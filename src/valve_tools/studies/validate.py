@@ -48,8 +48,9 @@ def run_reference_cases(fmu_path, command_csv=DEFAULT_CSV, output_interval=REFER
         figures[f"crack_pressure_{case}"] = fig.crack_pressure
         figures[f"duration_{case}"] = fig.duration
         figures[f"rate_end_phase1_{case}"] = fig.rate_end_phase1
-        figures[f"rate_phase2_{case}"] = fig.rate_phase2_after_switch  # Table 2's reading
-        figures[f"rate_phase2_mean_{case}"] = fig.rate_phase2
+        figures[f"rate_phase2_{case}"] = fig.rate_phase2  # Table 2's: the mean over phase 2
+        figures[f"rate_phase2_5ms_{case}"] = fig.rate_phase2_after_switch  # second reading
+        figures[f"constancy_phase2_{case}"] = fig.constancy_phase2  # end over start
     return figures, runs
 
 
