@@ -317,6 +317,8 @@ def derivations(record):
                "line_slope": ct.bar_s(d2["line_slope"]),
                "line_rate": "infeasible" if d2["line_rate"] is None else
                f"{d2['line_rate']:.2f} m/s",
+               "history_excludes": d2["history_rate"] is None or d2["history_rate"] > d2["rate_top"],
+               "line_excludes": d2["line_rate"] is None or d2["line_rate"] > d2["rate_top"],
                "unlimited": next(("infeasible" if v is None else f"{v:.2f} m/s")
                                  for c, v, _ in d2["rows"] if c is None),
                "ours_rate": ct.value("rate_end_phase1_4mm", "relative",
