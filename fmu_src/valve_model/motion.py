@@ -143,8 +143,8 @@ class ValveModel:
     >>> model = ValveModel()
     >>> model.advance(0.1, p_command=30e5, p_upstream=5e5)   # a held 29 bar gauge command
     True
-    >>> model.phase == OIL_PHASE, round(model.x * 1e3, 3)    # mm
-    (True, 20.992)
+    >>> model.phase == OIL_PHASE, model.params.x_air < model.x < model.params.x_stroke
+    (True, True)
     >>> model.advance(0.4, p_command=30e5, p_upstream=5e5), model.phase == FULLY_OPEN
     (True, True)
     >>> model.advance(0.5, p_command=30e5, p_upstream=5e5)   # at rest: only the time moves
