@@ -358,4 +358,7 @@ def summary(record, cv=None):
             "m_max": f"{record['derived']['m_max']:.2f} kg",
             "run_time": f"{record['run_seconds'] / 60:.1f} min",
             "coverage": None if final is None else
-            f"{final['covered']} of {final['of']} ({100 * final['coverage']:.0f} %)"}
+            f"{final['covered']} of {final['of']} ({100 * final['coverage']:.0f} %)",
+            "coverage_table3": None if final is None else
+            "{covered} of {of}".format(**final["by_class"]["table3"]),
+            "cv_time": None if cv is None else f"{cv['seconds'] / 60:.1f} min"}

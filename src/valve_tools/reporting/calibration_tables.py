@@ -70,9 +70,10 @@ def note(row):
         return "withheld in our copy: predicted, compared with nothing"
     if row["within_1pct"]:
         return "met"
+    printing = "within the paper's printing; " if row["within_rounding"] else ""
     if row["derivation"]:
-        return f"derivation {row['derivation']} (docs/calibration.md)"
-    return REASONS.get(row["key"], GENERIC_REASON)
+        return f"{printing}derivation {row['derivation']} (docs/calibration.md)"
+    return printing + REASONS.get(row["key"], GENERIC_REASON)
 
 
 def second(row):

@@ -77,10 +77,8 @@ def _percent(fraction):
 def _prediction(pred):
     if not pred:
         return "-"
-    lo, hi = pred["range_rounding"]
-    lo2, hi2 = pred["range_misfit"]
-    return (f"{100 * pred['value']:+.2f} % ({100 * lo:+.2f} to {100 * hi:+.2f}; "
-            f"{100 * lo2:+.2f} to {100 * hi2:+.2f})")
+    lo, hi = pred["range"]  # 95 %: rounding, misfit and the model's form (calibration)
+    return f"{100 * pred['value']:+.2f} % ({100 * lo:+.2f} to {100 * hi:+.2f} %)"
 
 
 def table3_rows(study, calibration):
