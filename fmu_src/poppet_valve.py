@@ -47,6 +47,8 @@ call as that call's status (and keeps FMI 2.0's state machine):
 
 Messages carry the categories declared in ``log_categories``: ``logEvents`` (status OK)
 reports the valve's events with their times; the others are named after their status.
+Under the front they go into a list the front empties after every call (``front_channel``:
+pythonfmu's own queue would keep every message's text for the life of the process).
 
 Without the front (an FMU built on a machine without a C compiler, or the Windows binary)
 the statuses are pythonfmu's own: every call returns fmi2OK and a refused value shows up as
@@ -55,8 +57,10 @@ fmi2Discard at the next ``doStep`` (the first error is latched in ``_error`` for
 FMU state
 ---------
 ``fmi2GetFMUstate``/``SetFMUstate`` and serialization cover the whole instance: parameter
-and input values, refused inputs, the error latch and the ValveModel state. A state to be
-restored is checked like any input (``ValveParameters``, ``ValveModel.set_state``).
+and input values, refused inputs, the error latch and the ValveModel state. A state is
+checked whole, like any input (``ValveParameters``, ``ValveModel.set_state``), when it is
+deserialized (``_fmu_state_from_bytes`` returns ``{"invalid": why}``, which the front
+refuses) and again when it is restored.
 ``fmi2Reset`` re-runs ``__init__``, which is cheap and gives the defaults.
 
 Inside the FMU this module and ``valve_model`` live in a package named after the build's
@@ -69,6 +73,11 @@ import weakref
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
+
+if __package__:  # the slave's side of the native front's contract (its messages)
+    from .front_channel import FrontChannel
+else:
+    from front_channel import FrontChannel
 
 try:  # never raise while pythonfmu's binary loads this module: that crashes the host
     if __package__:  # inside the FMU: the model bundled beside this module
@@ -105,7 +114,7 @@ _STATE_VERSION = 3
 TIME_TOLERANCE = 1e-9
 
 
-class PoppetValve(Fmi2Slave):
+class PoppetValve(FrontChannel, Fmi2Slave):
     """Pneumatically operated poppet valve with air/oil damping (see the module docstring)."""
 
     author = "poppet-valve-fmu"
@@ -228,7 +237,7 @@ class PoppetValve(Fmi2Slave):
                 self._refuse(f"invalid parameter: {exc} (it stays {present!r} {spec.unit})")
                 return
             if name in ("x_air", "x_stroke"):
-                self._note_no_liquid(dict(self._params, **self._pending, **{name: new}))
+                self._note_no_liquid({**self._params, **self._pending, name: new})
             if model is not None and name in INVENTORY and model.phase != SEATED:
                 self._pending[name] = new
                 self.log(f"{name} = {new!r} {spec.unit} set while the poppet is not seated (x = "
@@ -439,10 +448,17 @@ class PoppetValve(Fmi2Slave):
 
     @staticmethod
     def _fmu_state_from_bytes(state):
+        """The state, checked whole; ``{"invalid": why}`` if it cannot be restored (the front
+        refuses it at fmi2DeSerializeFMUstate, _set_fmu_state would)."""
         try:
-            return Fmi2Slave._fmu_state_from_bytes(state)
-        except Exception as exc:  # reported by _set_fmu_state, which can log
-            return {"invalid": f"the serialized FMU state is not readable: {exc}"}
+            restored = Fmi2Slave._fmu_state_from_bytes(state)
+        except Exception as exc:
+            return {"invalid": f"the serialized FMU state is not readable: {exc!r}"[:2000]}
+        try:
+            _checked_fmu_state(restored)
+        except Exception as exc:
+            return {"invalid": f"the serialized FMU state cannot be restored: {exc}"[:2000]}
+        return restored
 
     # --- refusals -----------------------------------------------------------------------------
     def _refuse(self, message, latch=True):
@@ -456,6 +472,12 @@ class PoppetValve(Fmi2Slave):
         return False
 
 
+#: The parts of a state and the JSON types each must have.
+_STATE_TYPES = {"parameters": dict, "pending": dict, "inputs": dict, "command_set": bool,
+                "refused": dict, "start_time": (int, float), "error": (str, type(None)),
+                "model": (dict, type(None))}
+
+
 def _checked_fmu_state(state):
     """The parts of an FMU state, each checked like an input; ValueError says what is wrong."""
     if not isinstance(state, dict):
@@ -464,11 +486,18 @@ def _checked_fmu_state(state):
         raise ValueError(state["invalid"])
     if state.get("version") != _STATE_VERSION or state.get("build") != (__package__ or "source"):
         raise ValueError(f"not a state of this FMU build (version {state.get('version')!r}, "
-                         f"build {state.get('build')!r})")
-    for key in ("parameters", "pending", "inputs", "command_set", "refused", "start_time",
-                "error", "model"):
+                         f"build {state.get('build')!r})"[:500])
+    for key, kinds in _STATE_TYPES.items():
         if key not in state:
             raise ValueError(f"the state has no {key!r}")
+        if not isinstance(state[key], kinds) or isinstance(state[key], bool) != (kinds is bool):
+            raise ValueError(f"the state's {key!r} is a {type(state[key]).__name__}")
+    numbers = [("parameters", name, value) for name, value in state["parameters"].items()] + [
+        ("inputs", name, value) for name, value in state["inputs"].items()] + [
+        ("pending", name, value) for name, value in state["pending"].items()]
+    for part, name, value in numbers:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"the state's {part} {name!r} = {value!r} is not a number"[:500])
     missing = [n for n in SPECS if n not in state["parameters"]] + [
         n for n in INPUT_NAMES if n not in state["inputs"]]
     if missing:

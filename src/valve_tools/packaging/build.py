@@ -38,6 +38,7 @@ from valve_tools.packaging.fmu_description import complete_model_description
 
 FMU_SRC = native.FMU_SRC
 SLAVE_SCRIPT = "poppet_valve.py"
+FRONT_CHANNEL = "front_channel.py"
 MODEL_PACKAGE = "valve_model"
 MODEL_IDENTIFIER = "PoppetValve"
 LINUX_BINARY = f"binaries/linux64/{MODEL_IDENTIFIER}.so"
@@ -62,6 +63,8 @@ class (and leaking it) at every fmi2Instantiate.
 """
 
 from {package}.{module} import {cls}  # noqa: F401
+# The instances pythonfmu makes for the native front, by name (front_channel.py).
+from {package}.{channel} import INSTANCES as FRONT_INSTANCES  # noqa: F401
 
 # pythonfmu 0.7.0's binary runs this module's code again at every fmi2Instantiate, in this
 # module's namespace, and then releases one reference to that namespace too many
@@ -94,6 +97,8 @@ class Recipe:
     model: str
     prefix: str
     needs: tuple = ()
+    #: The slave's side of the native front's contract (its messages), shared by the FMUs.
+    channel: str = FRONT_CHANNEL
 
     @property
     def module(self):
@@ -107,10 +112,12 @@ VALVE = Recipe(SLAVE_SCRIPT, MODEL_IDENTIFIER, MODEL_PACKAGE, bundle.PACKAGE_PRE
 def _sources(fmu_src, recipe=VALVE):
     """(relative path, file) of every source bundled into the FMU, sorted."""
     script, package = fmu_src / recipe.script, fmu_src / recipe.model
-    for path in (script, package / "__init__.py", *(package / n for n in recipe.needs)):
+    channel = fmu_src / recipe.channel
+    for path in (script, channel, package / "__init__.py",
+                 *(package / n for n in recipe.needs)):
         if not path.is_file():
             raise BuildError(f"{path} not found (expected the project's fmu_src folder)")
-    files = [(recipe.script, script)]
+    files = [(recipe.script, script), (recipe.channel, channel)]
     for path in sorted(package.rglob("*")):
         parts = path.relative_to(package).parts
         if path.is_file() and not any(p == "__pycache__" or p.startswith(".") for p in parts) \
@@ -140,7 +147,8 @@ def stage(stage_dir, fmu_src, recipe=VALVE):
         _PACKAGE_INIT.format(module=recipe.module, model=recipe.model), encoding="utf-8")
     script = stage_dir / f"{bundle.slave_module(package)}.py"
     script.write_text(_SLAVE_MODULE.format(package=package, module=recipe.module,
-                                           cls=recipe.slave_class), encoding="utf-8")
+                                           cls=recipe.slave_class,
+                                           channel=recipe.channel[:-3]), encoding="utf-8")
     return script, package_dir, package
 
 
@@ -153,7 +161,7 @@ def _check_contents(fmu_path, package, with_front):
                 bundle.member(package, MODEL_PACKAGE, "__init__.py"),
                 bundle.member(package, *bundle.CALIBRATION)}
     if with_front:
-        required.add(INNER_BINARY)
+        required |= {INNER_BINARY, f"resources/{bundle.DIGEST_FILE}"}
     missing = required - names
     if missing:
         raise BuildError(f"{fmu_path} lacks {sorted(missing)}")
@@ -174,10 +182,22 @@ def repack(source, target, members):
             dst.writestr(info, data, compress_type=zipfile.ZIP_DEFLATED)
 
 
-def front_members(guid, tmp, pythonfmu_binary, model_identifier=MODEL_IDENTIFIER):
-    """Members that put the front in front of pythonfmu's binary, or {} (with a warning)."""
+def resources_digest(archive, guid):
+    """The bundle digest of the resources in the zip ``archive`` (``bundle.bundle_digest``)."""
+    files = {info.filename[len("resources/"):]: archive.read(info)
+             for info in archive.infolist()
+             if info.filename.startswith("resources/") and not info.is_dir()}
+    return bundle.bundle_digest(guid, files)
+
+
+def front_members(guid, tmp, pythonfmu_binary, model_identifier=MODEL_IDENTIFIER, *, archive):
+    """Members that put the front in front of pythonfmu's binary, or {} (with a warning).
+
+    The front accepts only the resources of the zip ``archive`` (pythonfmu's build): their
+    bundle digest is compiled into it and written into ``resources/``."""
+    digest = resources_digest(archive, guid)
     try:
-        library = native.compile_front(guid, tmp / "front.so")
+        library = native.compile_front(guid, tmp / "front.so", bundle_digest=digest)
     except native.CompileError as exc:
         warnings.warn(NoFrontWarning(
             f"the FMU is built without its native front ({exc}). Its Linux binary is "
@@ -188,7 +208,8 @@ def front_members(guid, tmp, pythonfmu_binary, model_identifier=MODEL_IDENTIFIER
             f"a C compiler (or set CC) and build again."), stacklevel=3)
         return {}
     return {f"binaries/linux64/{model_identifier}.so": library.read_bytes(),
-            INNER_BINARY: pythonfmu_binary}
+            INNER_BINARY: pythonfmu_binary,
+            f"resources/{bundle.DIGEST_FILE}": (digest + "\n").encode("ascii")}
 
 
 def run_pythonfmu(script, project_files, built, cwd):
@@ -241,9 +262,9 @@ def build_fmu(output_path="valve.fmu", validate=True, fmu_src=FMU_SRC) -> Path:
         with zipfile.ZipFile(built) as archive:
             description = complete_model_description(archive.read("modelDescription.xml"))
             pythonfmu_binary = archive.read(LINUX_BINARY)
-        guid = ET.fromstring(description).get("guid")
-        members = {"modelDescription.xml": description}
-        members.update(front_members(guid, tmp, pythonfmu_binary))
+            guid = ET.fromstring(description).get("guid")
+            members = {"modelDescription.xml": description}
+            members.update(front_members(guid, tmp, pythonfmu_binary, archive=archive))
         members[DOCUMENTATION] = render_documentation(description,
                                                       with_front=LINUX_BINARY in members)
         packed = tmp / "packed.fmu"
