@@ -77,9 +77,9 @@ def test_example_csv_has_both_inputs_and_follows_the_history(stored):
 
 
 def test_default_step_agrees_with_the_papers_step_on_table_1(stored):
-    """The criterion of the default h: within 0.05 % of h = 5e-6 s on Table 1 (here with
-    the continuous command history and exact events; tests/test_cost.py checks every
-    figure of Tables 1, 2 and 4 as the FMU runs)."""
+    """Within 0.05 % of h = 5e-6 s on Table 1 at the defaults (here with the continuous
+    command history and exact events; tests/test_step_control.py checks every figure of
+    Tables 1, 2 and 4 as the FMU runs, to 5e-5)."""
     history = reference_history(stored)
     default = objective.case_figures(ValveParameters.reference(), history, rows=())[0]
     params = ValveParameters.reference().with_changes(h=5e-6)
@@ -90,7 +90,8 @@ def test_default_step_agrees_with_the_papers_step_on_table_1(stored):
 
 @pytest.mark.parametrize("h", [2e-4, 1e-3])
 def test_coarse_steps_stay_stable_in_the_stiff_oil_phase(stored, h):
-    """With a 2 mm orifice the oil damping is stiff; the step cap keeps RK4 stable."""
+    """With a 2 mm orifice the oil damping is stiff; the step control's stability bound
+    keeps RK4 stable."""
     history = reference_history(stored)
     params = ValveParameters.reference()
     for changes in ({"d_orifice": 2e-3}, {"x_air": 0.0}):

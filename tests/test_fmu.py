@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from valve_model import (AIR_PHASE, CALCULATED, FULL_STROKE, FULLY_OPEN, INPUT_SPECS, LEFT_SEAT,
-                         OIL_PHASE, OIL_REACHED, OUTPUT_SPECS, SEATED, SPECS, ValveParameters,
-                         load_calibration)
+from valve_model import (AIR_PHASE, CALCULATED, DEFAULT_TOLERANCE, FULL_STROKE, FULLY_OPEN,
+                         INPUT_SPECS, LEFT_SEAT, OIL_PHASE, OIL_REACHED, OUTPUT_SPECS, SEATED,
+                         SPECS, ValveParameters, load_calibration)
 from valve_model.command import reference_history
 from valve_tools.running import bundle, fmu_run, plain
 from valve_tools.running.fmu_run import FmuInstance, FmuRunError
@@ -123,6 +123,7 @@ def test_description_has_units_bounds_and_exact_defaults(valve_fmu):
                                                            index["D_stem"]), key=int))
     experiment = root.find("DefaultExperiment").attrib
     assert float(experiment["stopTime"]) > 0 and float(experiment["stepSize"]) > 0
+    assert float(experiment["tolerance"]) == DEFAULT_TOLERANCE  # the step control's default
 
 
 def test_calculated_parameters_follow_the_designers_values(valve_fmu):
@@ -250,9 +251,9 @@ def test_any_step_size_matches_plain_model(valve_fmu, stop_time, step):
 
 @pytest.mark.parametrize("h, rel", [(None, 1e-4), (1e-5, 1e-7)])
 def test_step_sizes_agree_with_each_other(valve_fmu, h, rel):
-    """A communication step shorter than h shortens the RK4 steps, so results differ by the
-    integrator's error: within the default step's accuracy (1e-4, docs/internal-step.md)
-    at the default h, and far less at h = 1e-5 s."""
+    """A communication step shorter than the step control's step shortens the RK4 steps,
+    so results differ by the integrator's error: within 1e-4 at the default tolerance
+    (docs/step-control.md), and far less at h = 1e-5 s."""
     results = {}
     for step in (1e-4, 3.3e-5, 0.01, 0.05):
         traj = fmu_run.simulate(valve_fmu, HIGH_COMMAND, stop_time=0.05, output_interval=step,

@@ -40,10 +40,13 @@ Standard library only: this module is bundled into the FMU.
 
 import math
 
-from .integrator import find_root, rk4_step
-from .parameters import INPUT_SPECS, KV_PER_AREA, KV_PER_CV, ValveParameters
+from .integrator import (ERROR_EXPONENT, GROWTH_MAX, RK4_DISC_LIMIT, RK4_REAL_LIMIT, SAFETY,
+                         SHRINK_MIN, find_root, rk4_embedded_step, rk4_step, step_factor)
+from .parameters import INPUT_SPECS, KV_PER_AREA, KV_PER_CV, TOLERANCE_RANGE, ValveParameters
 
 SEATED, AIR_PHASE, OIL_PHASE, FULLY_OPEN = 0, 1, 2, 3
+_INF = math.inf
+_COMMAND, _UPSTREAM = INPUT_SPECS["p_command"], INPUT_SPECS["p_upstream"]
 PHASE_NAMES = {SEATED: "seated", AIR_PHASE: "air-controlled", OIL_PHASE: "oil-controlled",
                FULLY_OPEN: "fully open"}
 
@@ -86,10 +89,66 @@ EVENT_DESCRIPTIONS = {
 }
 EVENT_NAMES = frozenset(EVENT_DESCRIPTIONS)
 
-#: Largest |h da/dv| = 2 c s h / m allowed in the oil phase: RK4's stability interval on
-#: the negative real axis ends at 2.785. 2 keeps a margin and every figure of Tables 1, 2
-#: and 4 within 2e-5 of the paper's h = 5e-6 s (docs/internal-step.md); 2.5 did not.
-STIFFNESS_LIMIT = 2.0
+#: A step is proposed at this fraction of RK4's stability bound at its start; a step whose
+#: end state puts it beyond the bound itself is rejected and redone (``_integrate``).
+STABILITY_MARGIN = 0.97
+#: s (times max(1, |t|)): the shortest step the control may ask for. A step that would need
+#: a shorter one fails the advance (``StepSizeError``) and leaves the state as it was.
+MIN_STEP = 1e-12
+#: Indices of ``ValveModel.step_counts``: accepted steps with air (0) or liquid layer 1-3
+#: at the orifice, and rejected steps.
+REJECTED = 4
+
+
+def _acceleration(drive, force, k, c, friction, suction, inv_m):
+    """a(t, x, v) of Eq. (14) with Coulomb friction ``friction`` = f sgn(v): under a held
+    force ``force`` (N) or ``drive(t)``, with the suction bounded by ``suction`` (N) where
+    it is not None (closing through a liquid, cavitation). Each variant computes the same
+    expression in the same order, so they agree to the bit."""
+    if suction is not None:
+        def accel(tt, xx, vv):
+            damping = c * vv * abs(vv)
+            if damping < -suction:
+                damping = -suction
+            return (drive(tt) - k * xx - damping - friction) * inv_m
+    elif force is None:
+        def accel(tt, xx, vv):
+            return (drive(tt) - k * xx - c * vv * abs(vv) - friction) * inv_m
+    elif c == 0.0:  # subtracting c v|v| = +-0.0 changes no bit
+        def accel(tt, xx, vv):
+            return (force - k * xx - friction) * inv_m
+    else:
+        def accel(tt, xx, vv):
+            return (force - k * xx - c * vv * abs(vv) - friction) * inv_m
+    return accel
+
+
+def _stable_step(c, speed, two_c_inv_m, top_speed, two_omega, omega_step):
+    """Longest step (s) for which RK4 is stable at ``speed`` (m/s): h beta within
+    RK4_REAL_LIMIT where the Jacobian's eigenvalues are real, beta = 2 c |v| / m (at most
+    the cavitation bound's speed ``top_speed``) >= 2 omega, else h omega within
+    RK4_DISC_LIMIT (``omega_step``); see ``ValveModel._integrate``."""
+    if c > 0.0:
+        beta = two_c_inv_m * (speed if speed < top_speed else top_speed)
+        if beta >= two_omega and beta > 0.0:
+            return RK4_REAL_LIMIT / beta
+    return omega_step
+
+
+def _error(x, x1, speed, speed1, err_x, err_v, tol, x_floor, v_floor):
+    """A step's error estimate over the error allowed, tolerance max(|x|, x_floor) in x and
+    tolerance max(|v|, v_floor) in v at either end (x >= 0; ``speed`` = |v| in motion):
+    <= 1 within the tolerance, NaN if the step blew up."""
+    scale = x1 if x1 > x else x
+    err = abs(err_x) / (tol * (scale if scale > x_floor else x_floor))
+    scale = speed if speed > speed1 else speed1
+    err_v = abs(err_v) / (tol * (scale if scale > v_floor else v_floor))
+    return err if err_v <= err else err_v  # the larger, and NaN if either is
+
+
+class StepSizeError(ArithmeticError):
+    """The step control cannot meet its tolerance or RK4's stability bound with a step of
+    at least ``MIN_STEP``."""
 
 
 def _finite(value, label, unit):
@@ -103,14 +162,17 @@ def _finite(value, label, unit):
 
 
 def _checked_state(state, x_stroke):
-    """(t, x, v, direction, x_max, events) of a ``get_state`` dict, or ValueError."""
+    """(t, x, v, direction, x_max, step, events) of a ``get_state`` dict, or ValueError."""
     if not isinstance(state, dict):
         raise ValueError(f"state must be a dict, not {type(state).__name__}")
-    missing = {"t", "x", "v", "direction", "x_max", "events"} - set(state)
+    missing = {"t", "x", "v", "direction", "x_max", "step", "events"} - set(state)
     if missing:
         raise ValueError(f"state lacks {sorted(missing)}")
     t, x = _finite(state["t"], "state t", "s"), _finite(state["x"], "state x", "m")
     v, x_max = _finite(state["v"], "state v", "m/s"), _finite(state["x_max"], "state x_max", "m")
+    step = _finite(state["step"], "state step", "s")
+    if not step > 0.0:
+        raise ValueError(f"state step = {step!r} s must be positive")
     if not 0.0 <= x <= x_stroke:
         raise ValueError(f"state x = {x!r} m is outside [0, x_stroke = {x_stroke!r}] m")
     if not x <= x_max <= x_stroke:
@@ -134,11 +196,19 @@ def _checked_state(state, x_stroke):
         if e_t > t:
             raise ValueError(f"state event {event!r} lies after the state's time t = {t!r} s")
         restored.append((e_t, event[1], e_v))
-    return t, x, v, direction, x_max, restored
+    return t, x, v, direction, x_max, step, restored
 
 
 class ValveModel:
     """State and integration of the valve (SI units).
+
+    The integration is RK4 (Eqs. 13-30) under step control (``_integrate``): each step's
+    local error, estimated by the embedded third-order companion
+    (``integrator.rk4_embedded_step``), is kept within ``tolerance`` max(|x|, x_floor) and
+    ``tolerance`` max(|v|, v_floor), and the step within RK4's stability bound for the
+    motion's Jacobian at both its start and its end; ``h`` is the
+    largest step. ``tolerance`` overrides the parameter of that name (the host's, from
+    fmi2SetupExperiment).
 
     >>> model = ValveModel()
     >>> model.advance(0.1, p_command=30e5, p_upstream=5e5)   # a held 29 bar gauge command
@@ -151,26 +221,51 @@ class ValveModel:
     False
     """
 
-    def __init__(self, params=None, t0=0.0):
+    def __init__(self, params=None, t0=0.0, tolerance=None):
         self.t = float(t0)
         self.x = 0.0          # m, displacement from the seat
         self.v = 0.0          # m/s, upward positive
         self.direction = 0    # 0 at rest, +1 opening, -1 closing
         self.x_max = 0.0      # m, largest displacement since the poppet last left the seat
         self.events = []      # [(time s, event name, velocity just before the event m/s)]
+        #: RK4 steps taken by this instance: accepted with air (0) or liquid layer 1-3 at
+        #: the orifice, and rejected (``REJECTED``); diagnostics, not part of the state.
+        self.step_counts = [0, 0, 0, 0, 0]
         self._account_from_events()
+        if tolerance is not None:
+            tolerance = _finite(tolerance, "tolerance", "")
+            lo, hi = TOLERANCE_RANGE
+            if not lo <= tolerance <= hi:
+                raise ValueError(f"tolerance = {tolerance!r} is outside the range the step "
+                                 f"control supports [{lo:g}, {hi:g}]")
+        self._tolerance = tolerance
         self._configure(ValveParameters.reference() if params is None else params)
+        self.step = self.params.h  # s, the step control's next step
+
+    @property
+    def tolerance(self):
+        """The relative tolerance the step control uses (the host's, else the parameter)."""
+        return self.params.tolerance if self._tolerance is None else self._tolerance
 
     def _configure(self, params):
         """What the loop needs from the parameters, computed once per parameter set."""
         self.params = p = params
-        self._constants = (p.k, p.f, 1.0 / p.m, p.h, p.x_stroke)
+        #: Eq. (12)'s terms: A_piston, A_poppet, p_ambient, m g, k x_c
+        self._drive_terms = (p.A_piston, p.A_poppet, p.p_ambient, p.m * p.g, p.k * p.x_c)
         layers = p.layers  # Eq. (8) for each liquid layer
         self._boundaries = tuple(x for x, _ in layers)
         self._dampings = tuple(c for _, c in layers)
         self._cavitation = p.cavitation_force
+        omega = math.sqrt(p.k / p.m)
+        self._loop = (p.k, p.f, 1.0 / p.m, p.h, p.x_stroke, self._boundaries, self._dampings,
+                      self._cavitation)
+        self._control = (p.h, self.tolerance, p.x_floor, p.v_floor, 2.0 * omega,
+                         RK4_DISC_LIMIT / omega if omega > 0.0 else math.inf)
         self._held, self._held_force = None, 0.0  # last held (p_command, p_upstream), F(t)
         self._rests_under = None  # held (p_command, p_upstream) under which it rests
+        #: (held pressures, t, x, v, K1v, set-up): where the last call ended in motion under
+        #: held pressures, with the next step's K1 (FSAL) and the loop's set-up there
+        self._fsal = None
 
     def retune(self, params):
         """Go on from the present state with other parameters (an actuated orifice, a new
@@ -211,7 +306,7 @@ class ValveModel:
 
     def get_state(self):
         return {"t": self.t, "x": self.x, "v": self.v, "direction": self.direction,
-                "x_max": self.x_max,
+                "x_max": self.x_max, "step": self.step,
                 "events": [list(e) for e in self.events]}
 
     def set_state(self, state):
@@ -219,12 +314,14 @@ class ValveModel:
 
         The state must be one this model can be in: finite, x within [0, x_stroke], x_max
         within [x, x_stroke], direction -1, 0 or +1 and consistent with the sign of v (0 at
-        rest), events of known names. On error nothing changes.
+        rest), the step control's next step positive, events of known names. On error
+        nothing changes.
         """
         checked = _checked_state(state, self.params.x_stroke)
-        self.t, self.x, self.v, self.direction, self.x_max, self.events = checked
+        (self.t, self.x, self.v, self.direction, self.x_max, self.step,
+         self.events) = checked
         self._account_from_events()
-        self._rests_under = None
+        self._rests_under = self._fsal = None
 
     # --- what happened: the latest of each event, counted -------------------------------
     def _account(self, t, name, velocity):
@@ -265,9 +362,9 @@ class ValveModel:
     # --- forces -------------------------------------------------------------------------
     def driving_force(self, p_command, p_upstream):
         """F_drive in N for absolute pressures in Pa: Eq. (12) without the friction term."""
-        p = self.params
-        return (p.A_piston * (p_command - p.p_ambient) - p.A_poppet * (p_upstream - p.p_ambient)
-                - p.m * p.g - p.k * p.x_c)
+        a_piston, a_poppet, p_ambient, weight, preload = self._drive_terms
+        return (a_piston * (p_command - p_ambient) - a_poppet * (p_upstream - p_ambient)
+                - weight - preload)
 
     def readout(self, p_command, p_upstream):
         """Every output (``OUTPUT_SPECS``) at the present state under these absolute
@@ -310,12 +407,13 @@ class ValveModel:
         out.update(forces)
         return out
 
-    def _break_away(self, net):
-        """Direction the poppet starts to move in, at rest with net force ``net`` (0: stays)."""
+    def _break_away(self, net, x):
+        """Direction the poppet starts to move in, at rest at x with net force ``net`` (0:
+        stays)."""
         f = self.params.f
-        if net > f and self.x < self.params.x_stroke:
+        if net > f and x < self.params.x_stroke:
             return 1
-        if net < -f and self.x > 0.0:
+        if net < -f and x > 0.0:
             return -1
         return 0
 
@@ -331,70 +429,161 @@ class ValveModel:
         A poppet found at rest under held pressures stays at rest while they stay the
         same: the next call with the same numbers only moves the time, at no cost.
         """
-        if (p_command, p_upstream) == self._rests_under and self.t <= t_end < math.inf:
+        pressures, now = (p_command, p_upstream), self.t
+        carry = self._fsal
+        if carry is not None and pressures == self._held and t_end.__class__ is float:
+            moved = self._continue(t_end, carry)  # the common case: one step, nothing else
+            if moved is not None:
+                return moved
+        if pressures == self._rests_under and now <= t_end < _INF:
             self.t = t_end
             return False
         t_end = float(t_end)
-        if not math.isfinite(t_end) or t_end < self.t - 1e-12 * max(1.0, abs(self.t)):
+        if not (now <= t_end < _INF  # False for NaN
+                or now - 1e-12 * max(1.0, abs(now)) <= t_end < _INF):
             raise ValueError(f"t_end = {t_end!r} s must be finite and not before the current "
-                             f"time {self.t!r} s")
-        held = not (callable(p_command) or callable(p_upstream))
-        if held:
-            if (p_command, p_upstream) != self._held:  # checked and F(t) computed once
-                force = self.driving_force(INPUT_SPECS["p_command"].check(p_command),
-                                           INPUT_SPECS["p_upstream"].check(p_upstream))
-                self._held, self._held_force = (p_command, p_upstream), force
-            force = self._held_force
-            drive = lambda t: force  # noqa: E731
+                             f"time {now!r} s")
+        if pressures == self._held:  # the numbers of the last held call: checked, F known
+            held, drive = True, self._held_drive
+        elif not (callable(p_command) or callable(p_upstream)):
+            try:  # within their ranges (False for NaN): no conversion needed
+                valid = (_COMMAND.minimum <= p_command <= _COMMAND.maximum
+                         and _UPSTREAM.minimum <= p_upstream <= _UPSTREAM.maximum)
+            except TypeError:
+                valid = False
+            if not valid:  # ValueError naming the quantity, or the numbers as floats
+                p_command, p_upstream = _COMMAND.check(p_command), _UPSTREAM.check(p_upstream)
+            force = self.driving_force(p_command, p_upstream)
+            self._held, self._held_force, self._fsal = pressures, force, None
+            held, drive = True, lambda t: force  # noqa: E731
+            self._held_drive = drive
         else:
+            held = False
             pc = _as_function(p_command, INPUT_SPECS["p_command"])
             pu = _as_function(p_upstream, INPUT_SPECS["p_upstream"])
             for when in (self.t, t_end):  # a history may be bad at either end
                 pc(when), pu(when)
             driving_force = self.driving_force
             drive = lambda t: driving_force(pc(t), pu(t))  # noqa: E731
-        # Events are only ever appended, so their count is enough to roll them back.
-        snapshot = (self.t, self.x, self.v, self.direction, self.x_max, len(self.events))
+        # ``_integrate`` changes the state only at its end; before, it only appends events,
+        # so their count is enough to roll back.
+        n_events = len(self.events)
         self._rests_under = None
         try:
-            rested = self._integrate(t_end, drive, held)
-            if not (math.isfinite(self.x) and math.isfinite(self.v)):
-                raise ArithmeticError(f"the integration diverged (x = {self.x!r} m, "
-                                      f"v = {self.v!r} m/s); reduce h = {self.params.h!r} s")
+            return self._integrate(t_end, drive, held)
         except BaseException:
-            self.t, self.x, self.v, self.direction, self.x_max, n_events = snapshot
+            self._fsal = None
             if len(self.events) != n_events:
                 del self.events[n_events:]
                 self._account_from_events()
             raise
-        self.t = t_end  # no drift: the end time is the requested one
-        if rested:
-            self._rests_under = self._held
-        return snapshot[1:] != (self.x, self.v, self.direction, self.x_max, len(self.events))
+
+
+    def _continue(self, t_end, carry):
+        """``_integrate``'s first step when it is its only one: in motion under the same
+        held pressures as the last call, which ended in motion, the interval within the
+        step the loop would take, the step accepted and ending on no event. The loop's
+        arithmetic in the loop's order (``_stable_step``, ``_error`` and
+        ``integrator.step_factor`` written out), so the result is the loop's to the bit
+        (tests/test_model.py); None where the loop has more to do."""
+        a0, setup = carry
+        n, c, bound, _, accel, two_c_inv_m, top_speed, m_per_c = setup
+        h, tol, x_floor, v_floor, two_omega, omega_step = self._control
+        t, x, v, d, proposal = self.t, self.x, self.v, self.direction, self.step
+        step, first = t_end - t, (proposal if proposal < h else h)
+        speed, stable, end_stable = v * d, omega_step, omega_step
+        if c > 0.0:  # _stable_step at the larger of |v| and sqrt(|F| / c)
+            drift = math.sqrt((a0 if a0 > 0.0 else -a0) * m_per_c)
+            beta = two_c_inv_m * min(drift if drift > speed else speed, top_speed)
+            if beta >= two_omega and beta > 0.0:
+                stable = RK4_REAL_LIMIT / beta
+        if first > STABILITY_MARGIN * stable:
+            first = STABILITY_MARGIN * stable
+        if not (0.0 < step and (step <= first or step - first <= 1e-12 * max(1.0, t_end))):
+            return None  # (False for NaN)
+        x1, v1, a1, err_x, err_v = rk4_embedded_step(accel, t, x, v, step, a0)
+        speed1, scale = v1 * d, (x1 if x1 > x else x)  # _error
+        err = abs(err_x) / (tol * (scale if scale > x_floor else x_floor))
+        scale = speed if speed > speed1 else speed1
+        err_v = abs(err_v) / (tol * (scale if scale > v_floor else v_floor))
+        if not err_v <= err:
+            err = err_v
+        if c > 0.0:  # _stable_step at the end
+            beta = two_c_inv_m * (speed1 if speed1 < top_speed else top_speed)
+            if beta >= two_omega and beta > 0.0:
+                end_stable = RK4_REAL_LIMIT / beta
+        if not (err <= 1.0 and (x1 - x) * d >= 0.0 and (x1 - bound) * d < 0.0
+                and speed1 > 0.0 and step <= end_stable):
+            return None
+        self.step_counts[n] += 1
+        # step_factor(err) of an accepted err (<= 1): at least SAFETY, at most GROWTH_MAX
+        grown = step * (min(SAFETY * err ** ERROR_EXPONENT, GROWTH_MAX) if err > 0.0
+                        else GROWTH_MAX)
+        if grown > proposal:  # a step shortened to end the interval says little more
+            self.step = grown
+        self.t, self.x, self.v, self._fsal = t_end, x1, v1, (a1, setup)
+        if x1 > self.x_max:
+            self.x_max = x1
+        return x1 != x or v1 != v
+
+    def _too_short(self, t, x, v, step, err, stable, shortest):
+        raise StepSizeError(
+            f"the step control cannot go on at t = {t!r} s (x = {x!r} m, v = {v!r} m/s): "
+            f"it would need a step of {step:.3g} s, below its floor {shortest:g} s (error "
+            f"estimate {err:.3g} times tolerance = {self.tolerance:g}; RK4's stable step "
+            f"{stable:.3g} s)")
 
     def _integrate(self, t_end, drive, held):
-        """The event-exact RK4 loop; True if it ended at rest under a constant force."""
-        k, f, inv_m, h, x_stroke = self._constants
-        boundaries, dampings, cavitation = self._boundaries, self._dampings, self._cavitation
-        record = self._record
-        rested = False
-        sliver = 1e-12 * max(1.0, abs(t_end))
-        events = self.events
+        """The event-exact RK4 loop under step control, to ``t_end`` exactly; True if the
+        state changed beyond the time. It writes the state only at its end.
+
+        Stability. The Jacobian of (x' = v, v' = a) is [[0, 1], [-k/m, -beta]], beta =
+        2 c |v| / m (Eq. 14; 0 in the air phase and where cavitation bounds the suction).
+        Its eigenvalues are real, the larger at most beta, when beta >= 2 omega (omega^2 =
+        k/m): a step is stable if h beta <= RK4_REAL_LIMIT; else they are complex with
+        |lambda| = omega: stable if h omega <= RK4_DISC_LIMIT (``integrator``).
+
+        Each step starts from the controller's proposal ``self.step``, at most ``h``, and
+        at most STABILITY_MARGIN times the stable step at its start, judged at the larger
+        of |v| and the speed sqrt(|F| / c) the net force F drives the poppet towards (after
+        a velocity reset or a break-away |v| alone would allow any step). The first step
+        after an event or a change of the force is also sized for the stiff transient it
+        starts. A step is accepted if its error estimate is within the tolerance, if it is
+        within the stable step at its end state, and if x moved in the direction of
+        motion; else it is redone shorter (``integrator.step_factor``, or the stable step
+        at the end), down to MIN_STEP (``StepSizeError``). The next proposal follows from
+        the accepted step's error; it starts again from ``h`` when the poppet breaks away
+        from rest.
+        """
+        h, tol, x_floor, v_floor, two_omega, omega_step = self._control
         t, x, v, d = self.t, self.x, self.v, self.direction
-        x_max = self.x_max
+        x0, v0, d0, n_events = x, v, d, len(self.events)
+        x_max, proposal, counts = self.x_max, self.step, self.step_counts
+        scale = abs(t_end)
+        if scale < 1.0:
+            scale = 1.0
+        sliver, shortest = 1e-12 * scale, MIN_STEP * scale
+        rested = False
+        carry, self._fsal = self._fsal, None
+        if held and carry is not None:  # going on in motion where the last call ended
+            a0, setup = carry
+            n, c, bound, suction, accel, two_c_inv_m, top_speed, m_per_c = setup
+            configured = True
+        else:
+            configured = False  # the fluid at the orifice, its bound and accel are set up
         while t < t_end:
             if x > x_max:
                 x_max = x
             remaining = t_end - t
-            step = remaining if remaining - h <= sliver else h  # no sliver of a step at the end
             if d == 0:  # at rest: seated, at full stroke, or stopped mid-stroke
-                self.x = x
-                d = self._break_away(drive(t) - k * x)
+                k, f, x_stroke = self.params.k, self.params.f, self.params.x_stroke
+                step = remaining if remaining - h <= sliver else h  # no sliver at the end
+                d = self._break_away(drive(t) - k * x, x)
                 if d == 0:
                     if held:  # constant force: it stays at rest for the whole interval
                         t, rested = t_end, True
                         break
-                    d_end = self._break_away(drive(t + step) - k * x)
+                    d_end = self._break_away(drive(t + step) - k * x, x)
                     if d_end == 0:
                         t = t_end if step == remaining else t + step
                         continue
@@ -403,102 +592,158 @@ class ValveModel:
                     t += find_root(g, 0.0, step, g(0.0), g(step))
                     d = d_end
                 if x <= 0.0:
-                    record(t, LEFT_SEAT, 0.0)
+                    self._record(t, LEFT_SEAT, 0.0)
                     x_max = 0.0  # a new opening: the peak hold starts again
                 elif x >= x_stroke:
-                    record(t, LEFT_FULL_STROKE, 0.0)
-                elif not (events and events[-1][0] == t):  # not the restart after a reset
-                    record(t, STARTED, 0.0)
+                    self._record(t, LEFT_FULL_STROKE, 0.0)
+                elif not (self.events and self.events[-1][0] == t):  # not after a reset
+                    self._record(t, STARTED, 0.0)
+                proposal, configured = h, False
                 continue
-            # moving in direction d: the fluid at the orifice and the next boundary are fixed
-            # for the step (moving down, a boundary at x belongs to the region above)
-            n = 0
-            for boundary in boundaries:
-                if boundary < x or (boundary == x and d > 0):
-                    n += 1
-            c = dampings[n - 1] if n else 0.0
-            if d > 0:
-                bound = boundaries[n] if n < len(boundaries) else x_stroke
-            else:
-                bound = boundaries[n - 1] if n and boundaries[n - 1] > 0.0 else 0.0
-            friction = f * d
-            suction = cavitation if (d < 0 and c > 0.0) else None
-            if c > 0.0:
-                # Keep |h da/dv| = 2 c |v| h / m <= STIFFNESS_LIMIT, inside RK4's stability
-                # interval, for the larger of |v| and the speed sqrt(|F|/c) that the present
-                # net force F drives it towards (from rest, |v| alone would allow any step);
-                # beyond the cavitation limit the force no longer depends on v.
-                damping = c * v * abs(v)
-                if suction is not None and damping < -suction:
-                    damping = -suction
-                net = drive(t) - k * x - damping - friction  # N
-                speed = max(abs(v), math.sqrt(abs(net) / c))
-                if suction is not None:
-                    speed = min(speed, math.sqrt(suction / c))
-                stiff = 2.0 * c * speed * inv_m * step / STIFFNESS_LIMIT
-                if stiff > 1.0:
-                    step /= stiff
+            if not configured:
+                setup = self._setup(x, d, drive, held)
+                n, c, bound, suction, accel, two_c_inv_m, top_speed, m_per_c = setup
+                a0 = accel(t, x, v)
+                configured = True
+                if c > 0.0:
+                    # a step that starts a transient (after an event or a change of the
+                    # force): on e' = -beta e the estimate is z^4 (1 + z/2) / 72 |e|,
+                    # z = h beta, with e = |a| / beta the velocity the transient relaxes
+                    speed = max(abs(v), math.sqrt(abs(a0) * m_per_c))
+                    beta = two_c_inv_m * min(speed, top_speed)
+                    if beta > 0.0 and a0 != 0.0:
+                        q = 72.0 * tol * max(abs(v), v_floor) * beta / abs(a0)
+                        z = q ** 0.25
+                        for _ in range(3):  # z = (q / (1 + z/2))^(1/4), a contraction
+                            z = (q / (1.0 + 0.5 * z)) ** 0.25
+                        first = SAFETY * z / beta
+                        if first < proposal:
+                            proposal = first
 
-            if suction is None:
-                def accel(tt, xx, vv):  # Eq. (14) with Coulomb friction
-                    return (drive(tt) - k * xx - c * vv * abs(vv) - friction) * inv_m
-            else:
-                def accel(tt, xx, vv):  # closing: the suction is limited by cavitation
-                    damping = c * vv * abs(vv)
-                    if damping < -suction:
-                        damping = -suction
-                    return (drive(tt) - k * xx - damping - friction) * inv_m
+            step = proposal if proposal < h else h
+            speed = v * d  # |v|
+            if c > 0.0:  # judged at the larger of |v| and sqrt(|F| / c)
+                drift = math.sqrt((a0 if a0 > 0.0 else -a0) * m_per_c)
+                if drift > speed:
+                    speed = drift
+            stable = _stable_step(c, speed, two_c_inv_m, top_speed, two_omega, omega_step)
+            if step > STABILITY_MARGIN * stable:
+                step = STABILITY_MARGIN * stable
+            cut = remaining - step <= sliver  # the last step of the interval: ends on t_end
+            if cut:
+                step = remaining
+            elif step < shortest:
+                self._too_short(t, x, v, step, math.nan, stable, shortest)
+            rejected = False
+            while True:
+                x1, v1, a1, err_x, err_v = rk4_embedded_step(accel, t, x, v, step, a0)
+                err = _error(x, x1, v * d, v1 * d, err_x, err_v, tol, x_floor, v_floor)
+                end_stable = _stable_step(c, v1 * d, two_c_inv_m, top_speed, two_omega,
+                                          omega_step)
+                if err <= 1.0 and step <= end_stable and (x1 - x) * d >= 0.0:
+                    break
+                counts[REJECTED] += 1
+                retry = step * step_factor(err, True) if not err <= 1.0 else step
+                if step > end_stable and STABILITY_MARGIN * end_stable < retry:
+                    # at most SHRINK_MIN at once: the end state of a step that blew up
+                    # gives no stable step worth trusting
+                    retry = max(STABILITY_MARGIN * end_stable, SHRINK_MIN * step)
+                if retry >= step:  # within tolerance, but x moved against the motion
+                    retry = 0.5 * step
+                if retry < shortest:
+                    self._too_short(t, x, v, retry, err, end_stable, shortest)
+                step, rejected, cut = retry, True, False
+            counts[n] += 1
+            factor = step_factor(err, rejected)
+            if not cut:
+                proposal = step * factor
+            elif step * factor > proposal:  # a step shortened to end the interval says
+                proposal = step * factor  # little about the next
+            if (x1 - bound) * d < 0.0 and v1 * d > 0.0:  # no event within the step
+                t, x, v, a0 = (t_end if cut else t + step), x1, v1, a1
+                continue
+            # an event: a boundary crossed or the velocity reversed within the step
+            configured = False
+            t, x, v, d, x_max = self._event(accel, t, x, v, d, x_max, step, bound, x1, v1,
+                                            t_end if cut else t + step)
+        if held and configured and d != 0:  # valid until the state or the pressures change
+            self._fsal = (a0, setup)
+        elif rested:  # it stays at rest while the pressures stay the same
+            self._rests_under = self._held
+        self.t, self.x, self.v, self.direction = t_end, x, v, d  # no drift: t_end exactly
+        self.x_max = x_max if x_max > x else x
+        self.step = proposal
+        return x != x0 or v != v0 or d != d0 or len(self.events) != n_events
 
-            x1, v1 = rk4_step(accel, t, x, v, step)
-            crosses = (x1 - bound) * d >= 0.0
-            reverses = v1 * d <= 0.0
-            if reverses and v == 0.0 and not crosses:
-                # started from rest but the force fell away within the step: retry shorter
-                if step > 1e-15:
-                    h_retry = 0.5 * step
-                    x1, v1 = rk4_step(accel, t, x, v, h_retry)
-                    if v1 * d > 0.0:
-                        t, x, v = t + h_retry, x1, v1
-                        continue
-                t = t_end if step == remaining else t + step
-                d = 0
-                continue
-            if not (crosses or reverses):
-                t, x, v = (t_end if step == remaining else t + step), x1, v1
-                continue
-            s_event, kind = step, None
-            if crosses:
-                g = lambda s: rk4_step(accel, t, x, v, s)[0] - bound  # noqa: E731
-                s_event, kind = find_root(g, 0.0, step, x - bound, x1 - bound), "position"
-            if reverses and v != 0.0:
-                gv = lambda s: rk4_step(accel, t, x, v, s)[1]  # noqa: E731
-                s_v = find_root(gv, 0.0, step, v, v1)
-                if kind is None or s_v < s_event:
-                    s_event, kind = s_v, "velocity"
-            x_e, v_e = rk4_step(accel, t, x, v, s_event)
-            t += s_event
-            if kind == "velocity":
-                x, v, d = min(max(x_e, 0.0), x_stroke), 0.0, 0
-                record(t, STOPPED, v_e)
-            elif d > 0 and bound == x_stroke:
-                x, v, d = x_stroke, 0.0, 0
-                record(t, FULL_STROKE, v_e)
-            elif d > 0 and bound == boundaries[0]:
-                # oil meets the top wall: v = 0 at the onset of phase 2 (paper)
-                x, v, d = bound, 0.0, 0
-                record(t, OIL_REACHED, v_e)
-            elif d > 0:  # one liquid follows another: the column moves on
-                x, v = bound, v_e
-                record(t, LAYER_REACHED, v_e)
-            elif bound == 0.0:
-                x, v, d = 0.0, 0.0, 0
-                record(t, SEAT_REACHED, v_e)
-            elif bound == boundaries[0]:
-                x, v = bound, v_e
-                record(t, AIR_REGION, v_e)
-            else:
-                x, v = bound, v_e
-                record(t, LAYER_LEFT, v_e)
-        self.t, self.x, self.v, self.direction = t, x, v, d
-        self.x_max = max(x_max, x)
-        return rested
+    def _setup(self, x, d, drive, held):
+        """What the loop needs while moving in direction d from x until the next event:
+        (layer n, its c, the next boundary, the cavitation bound or None, a(t, x, v),
+        2 c / m, the speed beyond which cavitation bounds the suction, m / c). Moving down,
+        a boundary at x belongs to the region above."""
+        k, f, inv_m, _, x_stroke, boundaries, dampings, cavitation = self._loop
+        n = 0
+        for boundary in boundaries:
+            if boundary < x or (boundary == x and d > 0):
+                n += 1
+        c = dampings[n - 1] if n else 0.0
+        if d > 0:
+            bound = boundaries[n] if n < len(boundaries) else x_stroke
+        else:
+            bound = boundaries[n - 1] if n and boundaries[n - 1] > 0.0 else 0.0
+        suction = cavitation if (d < 0 and c > 0.0) else None
+        accel = _acceleration(drive, self._held_force if held else None, k, c, f * d,
+                              suction, inv_m)
+        # beyond the cavitation limit the force no longer depends on v
+        top_speed = math.sqrt(suction / c) if suction is not None else _INF
+        return (n, c, bound, suction, accel, 2.0 * c * inv_m, top_speed,
+                1.0 / (c * inv_m) if c > 0.0 else 0.0)
+
+    def _event(self, accel, t, x, v, d, x_max, step, bound, x1, v1, t_next):
+        """The state after a step (from t, x, v, ending at t_next with x1, v1) in which x
+        crossed ``bound`` or v reversed: the first of them located to round-off, the
+        event recorded. Returns (t, x, v, d, x_max)."""
+        x_stroke, boundaries = self.params.x_stroke, self._boundaries
+        crosses = (x1 - bound) * d >= 0.0
+        if not crosses and v == 0.0:
+            # started from rest but the force fell away within the step: retry shorter
+            # (the half step's error is within the accepted full step's)
+            if step > 1e-15:
+                h_retry = 0.5 * step
+                x1, v1 = rk4_step(accel, t, x, v, h_retry)
+                if v1 * d > 0.0:
+                    return t + h_retry, x1, v1, d, x_max
+            return t_next, x, v, 0, x_max
+        s_event, kind = step, None
+        if crosses:
+            g = lambda s: rk4_step(accel, t, x, v, s)[0] - bound  # noqa: E731
+            s_event, kind = find_root(g, 0.0, step, x - bound, x1 - bound), "position"
+        if v1 * d <= 0.0 and v != 0.0:
+            gv = lambda s: rk4_step(accel, t, x, v, s)[1]  # noqa: E731
+            s_v = find_root(gv, 0.0, step, v, v1)
+            if kind is None or s_v < s_event:
+                s_event, kind = s_v, "velocity"
+        x_e, v_e = rk4_step(accel, t, x, v, s_event)
+        t += s_event
+        if kind == "velocity":
+            x, v, d = min(max(x_e, 0.0), x_stroke), 0.0, 0
+            self._record(t, STOPPED, v_e)
+        elif d > 0 and bound == x_stroke:
+            x, v, d = x_stroke, 0.0, 0
+            self._record(t, FULL_STROKE, v_e)
+        elif d > 0 and bound == boundaries[0]:
+            # oil meets the top wall: v = 0 at the onset of phase 2 (paper)
+            x, v, d = bound, 0.0, 0
+            self._record(t, OIL_REACHED, v_e)
+        elif d > 0:  # one liquid follows another: the column moves on
+            x, v = bound, v_e
+            self._record(t, LAYER_REACHED, v_e)
+        elif bound == 0.0:
+            x, v, d = 0.0, 0.0, 0
+            self._record(t, SEAT_REACHED, v_e)
+        elif bound == boundaries[0]:
+            x, v = bound, v_e
+            self._record(t, AIR_REGION, v_e)
+        else:
+            x, v = bound, v_e
+            self._record(t, LAYER_LEFT, v_e)
+        return t, x, v, d, x_max

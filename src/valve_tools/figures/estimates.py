@@ -7,7 +7,7 @@ around the crack and the spread of the phase-2 velocity. Each takes a
 ``metrics.Trajectory`` (and its ``OpeningFigures`` where needed) and returns SI numbers, or
 None where the event did not occur.
 
-The model's own quantities (``ValveParameters.c_oil``, ``motion.STIFFNESS_LIMIT``) come from
+The model's own quantities (``ValveParameters.c_oil``, ``motion.STABILITY_MARGIN``) come from
 ``valve_model``, imported inside the functions: every FMU run of the report is made in a
 fresh process, so importing ``valve_model`` here does not change which copy the FMU runs.
 """
@@ -37,18 +37,29 @@ def model_parameters(params):
 
 
 def stiffness_limit():
-    """The model's bound on 2 c s h / m in the oil phase (dimensionless,
-    ``valve_model.motion.STIFFNESS_LIMIT``)."""
-    from valve_model.motion import STIFFNESS_LIMIT
-    return STIFFNESS_LIMIT
+    """The bound the model's step control keeps a proposed oil-phase step's 2 c s h / m
+    within (dimensionless): STABILITY_MARGIN times RK4's real stability limit
+    (``valve_model.motion``, ``valve_model.integrator``)."""
+    from valve_model.integrator import RK4_REAL_LIMIT
+    from valve_model.motion import STABILITY_MARGIN
+    return STABILITY_MARGIN * RK4_REAL_LIMIT
+
+
+def loosest_tolerance():
+    """The step control's loosest tolerance: the report's step-size study runs at it, so
+    that h is the step wherever the error estimate allows, as in the paper's fixed-step
+    Fig. 7."""
+    from valve_model import TOLERANCE_RANGE
+    return TOLERANCE_RANGE[1]
 
 
 def cap_onset_estimate(traj):
     """An *estimate*, for display, of the internal step h (s) above which the model's
     oil-phase step cap acts in this run; None without an oil phase.
 
-    The cap is the model's rule (``valve_model.motion``): an oil-phase step h is shortened
-    where 2 c s h / m > STIFFNESS_LIMIT, s = max(|v|, sqrt(|F| / c)), F the net force. The
+    The cap is the step control's stability bound (``valve_model.motion``): an oil-phase
+    step h is shortened where 2 c s h / m > ``stiffness_limit()``, s = max(|v|,
+    sqrt(|F| / c)), F the net force. The
     estimate is the h at which that ratio reaches the limit for s = the largest *sampled*
     oil-phase speed, with m and
     c = c_oil from ``ValveParameters``. It ignores the force term, which can exceed |v|

@@ -56,6 +56,14 @@ STATUS_TABLE = (
         "almost surely bar entered as Pa, or gauge as absolute", "fmi2SetReal (the first "
         "such value of each input)", "fmi2Warning", "the value is taken and the run goes on; "
         "the message names the value and the likely mistake"),
+    Row("a tolerance that is not a finite positive number", "fmi2SetupExperiment",
+        "fmi2Error", f"the tolerance is not taken; {ERROR_STATE}"),
+    Row("a tolerance outside what the step control supports ([1e-12, 0.01])",
+        "fmi2SetupExperiment", "fmi2Warning", "the nearest supported value is used; the "
+        "message names both"),
+    Row("a step the step control cannot complete (it would need an internal step below "
+        "1e-12 s)", "fmi2DoStep", "fmi2Error", f"the state is as before the step; "
+        f"{ERROR_STATE}"),
     Row("a step while an input's last value was refused", "fmi2DoStep", "fmi2Error",
         f"nothing is computed; {ERROR_STATE}"),
     Row("a step from a time that is not the FMU's time (relative 1e-9)", "fmi2DoStep",

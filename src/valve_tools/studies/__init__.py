@@ -3,7 +3,8 @@
 - validation: Table 1 and 2 (``validate``, with the report's ``Settings``), the report's
   step-size study (``step_size``, orders from ``convergence``), Table 3 (``table3``), what
   ran (``provenance``) and the numbers the report's text states (``findings``);
-- the internal step's accuracy study (``step_accuracy``, ``valve-step-study``);
+- the step control's accuracy study on whole trajectories (``step_control``,
+  ``valve-step-study``);
 - parameter studies: the cases (``cases``), one case in a process (``worker``), serial or
   Dask execution (``execution``), the results (``results``).
 

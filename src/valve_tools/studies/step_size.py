@@ -15,8 +15,9 @@ import time
 
 from tqdm import tqdm
 
-from valve_tools.figures.estimates import (cap_onset_estimate, model_parameters,
-                                           oil_phase_speed, stroke_extrapolation_error)
+from valve_tools.figures.estimates import (cap_onset_estimate, loosest_tolerance,
+                                           model_parameters, oil_phase_speed,
+                                           stroke_extrapolation_error)
 from valve_tools.figures.metrics import measure_opening
 from valve_tools.figures.reference import CASES
 from valve_tools.running.fmu_run import simulate
@@ -30,7 +31,7 @@ def _log(message):
 def _runs(fmu, command_csv, settings, stop):
     """One row per h of the study (4 mm, communication step ``settings.study_comm_step``)."""
     comm = settings.study_comm_step
-    base = dict(CASES["4mm"])
+    base = dict(CASES["4mm"], tolerance=loosest_tolerance())  # so that h decides
     rows = []
     steps = list(zip(settings.study_divisions, settings.study_steps))
     for n, h in tqdm(steps, desc="step study", unit="run", leave=False, disable=None):
@@ -113,6 +114,7 @@ def step_study(fmu, command_csv, settings, ref_traj, log=_log):
     used_orders = [marks["orders"][i] for i in used]
     return {
         "comm_step": comm, "stop_time": stop, "case": "4mm", "h": hs, "duration": dur,
+        "tolerance": loosest_tolerance(),
         "t_switch": [r["t_switch"] for r in rows], "rows": rows, "h_cap_estimate": h_cap,
         "v_max_oil": oil_phase_speed(ref_traj),
         "c_oil": model_parameters(ref_traj.extra["parameters"]).c_oil,
