@@ -37,8 +37,9 @@ DEFAULT_INTERNAL_STEP = 2e-3
 TOLERANCE_RANGE = (1e-12, 1e-2)
 #: Default relative tolerance of the step control: the loosest of the accuracy study's
 #: tolerances at which every case of its matrix meets every criterion
-#: (``valve-step-study``, docs/step-control.md).
-DEFAULT_TOLERANCE = 3e-4
+#: (``valve-step-study``, docs/step-control.md); 1e-4 since issue 14's refit, under which
+#: 3e-4 misses the figures criterion (5e-5) in five 2 mm configurations by up to 5.2e-5.
+DEFAULT_TOLERANCE = 1e-4
 #: Magnitudes below which the step control judges the error absolutely (m, m/s).
 DEFAULT_X_FLOOR, DEFAULT_V_FLOOR = 1e-3, 1e-2
 #: Kv (m3/h) of an opening of area A and discharge coefficient C_d: the flow of water
