@@ -17,10 +17,7 @@ import valve_tools
 PACKAGE = Path(valve_tools.__file__).resolve().parent
 #: Known imports against the layers, each with the reason it is still there. Issue 14
 #: restructures the calibration subpackage and its report; this edge goes with it.
-ALLOWED = {
-    ("valve_tools.calibration.calibrate", "valve_tools.reporting.calibration_report"):
-        "valve-calibrate's main writes the calibration's document (issue 14 moves it)",
-}
+ALLOWED = {}  # (importer, imported): why; none left
 
 
 def module_name(path):

@@ -7,7 +7,9 @@ command, so that a new calibration or model cannot leave them behind unnoticed:
   ``<!--fact:NAME-->text<!--/fact-->`` (invisible when rendered); ``FACTS`` says how each is
   computed. The command rewrites the spans; ``tests/test_readme.py`` recomputes the cheap
   ones from the model and checks the rest were written for the present calibration (the
-  span ``calibration``), ``tests/test_table1.py`` the Table 2 deviations from its runs.
+  span ``calibration``). How close the calibration comes to the paper
+  (``calibration_summary``) is rendered from its stored figure table and cross-validation;
+  ``valve-calibrate`` rewrites that span too.
 - **Images**: ``docs/img/*.png`` that the README shows, drawn by the examples' and this
   module's plotting from runs of ``valve.fmu``, each stamped with the digest of
   ``valve_model/reference_calibration.json`` in a PNG text chunk (``STAMP_KEY``);
@@ -27,6 +29,8 @@ from pathlib import Path
 from valve_model import ValveModel, ValveParameters, load_calibration, reference_history
 from valve_model.motion import AIR_REGION, LEFT_FULL_STROKE
 from valve_model.parameters import CALIBRATION_FILE
+
+from valve_tools.reporting import calibration_report
 
 ROOT = Path(__file__).resolve().parents[3]
 README = ROOT / "README.md"
@@ -71,37 +75,26 @@ def crack_resolution(params, communication_step, calibration=None):
     return f"{float(f'{rise * 1e-5:.1g}'):g} bar"
 
 
-def table2_deviations(figures):
-    """(phase-1 rate, phase-2 rates) against the paper's simulated Table 2, in percent, from
-    ``validate.run_reference_cases`` figures."""
-    from valve_tools.figures.reference import ALL_FIGURES
-
-    def deviation(key):
-        return 100.0 * (figures[key] / ALL_FIGURES[key].simulation - 1.0)
-    phase1 = [deviation(f"rate_end_phase1_{c}") for c in ("4mm", "2mm")]
-    phase2 = [deviation(f"rate_phase2_{c}") for c in ("4mm", "2mm")]
-    return f"{sum(phase1) / 2:+.0f} %", f"{sum(phase2) / 2:+.0f} %"
+def calibration_summary(calibration=None):
+    """How close the calibration comes to the paper, from its stored figure table and the
+    stored cross-validation (``calibration_report.render_summary``): Markdown."""
+    record = calibration or load_calibration()
+    return "\n" + calibration_report.render_summary(
+        record, calibration_report.load_cross_validation(), current_only=True)
 
 
 def model_facts(params=None):
-    """The facts computed from the model alone (fast): name -> text. The step control's
-    paragraph comes from its accuracy study's stored figures (``valve-step-study``), which
-    ``tests/test_step_control.py`` checks are the model's."""
+    """The facts computed from the model and the stored calibration alone (fast): name ->
+    text. The step control's paragraph comes from its accuracy study's stored figures
+    (``valve-step-study``), which ``tests/test_step_control.py`` checks are the model's."""
     from valve_tools.reporting.step_control import readme_summary
     from valve_tools.studies.step_control import stored
     params = params or ValveParameters.reference()
     return {"suction_limit": suction_limit(params), "oil_closing": oil_closing_time(params),
             "crack_resolution_1e-5": crack_resolution(params, 1e-5),
             "crack_resolution_1e-4": crack_resolution(params, 1e-4),
-            "step_control": readme_summary(stored())}
-
-
-def fmu_facts(fmu):
-    """The facts of runs through the FMU: the Table 2 deviations (as ``valve-table1``)."""
-    from valve_tools.studies.validate import run_reference_cases
-    figures, _ = run_reference_cases(fmu)
-    phase1, phase2 = table2_deviations(figures)
-    return {"table2_phase1": phase1, "table2_phase2": phase2}
+            "step_control": readme_summary(stored()),
+            "calibration_summary": calibration_summary()}
 
 
 def resting_cost(fmu):
@@ -196,8 +189,7 @@ def write_images(fmu, folder=IMAGES):
     folder.mkdir(parents=True, exist_ok=True)
     paths, facts = {}, {}
     paths["displacement"] = folder / "displacement.png"
-    phase1, phase2 = table2_deviations(displacement_image(fmu, paths["displacement"]))
-    facts.update(table2_phase1=phase1, table2_phase2=phase2)
+    displacement_image(fmu, paths["displacement"])
 
     feed = example("feed_system")
     with tempfile.TemporaryDirectory() as tmp:
@@ -236,9 +228,7 @@ def main(argv=None):
                         help="also measure the costs the README quotes (a C host; seconds)")
     args = parser.parse_args(argv)
     facts = model_facts()
-    if args.no_images:
-        facts.update(fmu_facts(args.fmu))
-    else:  # the examples' figures and the images: of this calibration
+    if not args.no_images:  # the examples' figures and the images: of this calibration
         paths, run_facts = write_images(args.fmu)
         facts.update(run_facts, calibration=calibration_digest())
         print("\n".join(f"wrote {path}" for path in paths.values()))
