@@ -19,10 +19,6 @@ SCRIPTS = ("examples/paper_table3_study.py", "examples/feed_system.py",
            "examples/duty_cycle.py", "examples/turbine_bypass.py", "benchmarks/speed.py",
            "benchmarks/fmu_memory.py", "benchmarks/study_throughput.py",
            "benchmarks/threads.py", "benchmarks/host_fuzz.py")
-#: Options whose help belongs to another open issue's rewrite of their module.
-KNOWN_INCOMPLETE = {
-    ("valve-calibrate", "--quiet"): "the calibration subpackage is being restructured (issue 14)",
-}
 DANGLING = {"a", "an", "and", "as", "at", "by", "for", "from", "in", "of", "on", "or", "the",
             "to", "with"}
 
@@ -82,20 +78,11 @@ def test_help_is_complete(command, monkeypatch):
         if isinstance(action, argparse._HelpAction):
             continue
         option = max(action.option_strings, key=len) if action.option_strings else action.dest
-        if (command, option) in KNOWN_INCOMPLETE:
-            continue
         help_text = action.help if action.help is not argparse.SUPPRESS else "hidden"
         assert help_text, f"{command} {option}: no help"
         why = unfinished(parser._get_formatter()._expand_help(action))
         assert why is None, f"{command} {option}: help {help_text!r} {why}"
     parser.format_help()  # the %-formatting of every help string works
-
-
-def test_the_known_incomplete_ones_still_are(monkeypatch):
-    for command, option in KNOWN_INCOMPLETE:
-        parser = parser_of(load_main(COMMANDS[command]), monkeypatch)
-        [action] = [a for a in parser._actions if option in a.option_strings]
-        assert not action.help, f"{command} {option} has a help now: delete it from KNOWN_INCOMPLETE"
 
 
 def test_the_check_catches_a_description_cut_mid_sentence():

@@ -39,7 +39,8 @@ def _parser():
     parser = argparse.ArgumentParser(description=calibrate.__doc__.split("\n\n")[0])
     parser.add_argument("--workers", type=int, default=2,
                         help="processes evaluating the model (default %(default)s)")
-    parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--quiet", action="store_true",
+                        help="print no progress (the documents are written all the same)")
     parser.add_argument("--generic-starts", action="store_true",
                         help="fit from the generic start points (GENERIC_STARTS) with up to "
                              f"{identify.MAX_NFEV} evaluations each: how STARTS were found "
