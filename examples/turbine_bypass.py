@@ -33,8 +33,9 @@ The plant (Python, around ``valve.fmu`` driven call by call through fmpy):
   stroke up to 1.3 p0 (from the valve's own parameters, ``ValveParameters``).
 
 The header is at 10 bar: the paper's valve is held shut by its upstream pressure on the
-poppet (A_poppet / A_piston = 3.5 with the calibration), so its command must exceed about
-3.5 times the header pressure; a 150 bar main-steam bypass would need about 530 bar. The
+poppet, so its command must exceed A_poppet / A_piston times the header pressure (the
+README gives the ratio and the command a 150 bar main-steam bypass would need, both from
+the present calibration: ``valve-readme``). The
 boiler's flow is the bypass's capacity at p0 at full stroke (a 100 % bypass).
 
 Two runs of one FMU instance: the fast setting (no oil, x_air = x_stroke, 4 mm orifice),

@@ -62,6 +62,18 @@ def oil_closing_time(params, step=1e-4):
     return f"{(times[AIR_REGION] - times[LEFT_FULL_STROKE]) * 1e3:.1f} ms"
 
 
+def area_ratio(params):
+    """A_poppet / A_piston: how many bar of command each bar of upstream pressure costs."""
+    return f"{params.A_poppet / params.A_piston:.1f}"
+
+
+def main_steam_command(params, p_upstream=150e5):
+    """Crack command pressure (absolute, bar, to 10 bar) with a main-steam upstream pressure
+    (absolute Pa): why the bypass example's header is at 10 bar."""
+    command = params.crack_pressure_gauge(p_upstream) + params.p_ambient
+    return f"{round(command * 1e-5, -1):.0f} bar"
+
+
 def crack_resolution(params, communication_step, calibration=None):
     """Crack pressure resolved to one communication step: the reference history's rise
     over one step at the crack (bar, one significant digit)."""
@@ -91,6 +103,7 @@ def model_facts(params=None):
     from valve_tools.studies.step_control import stored
     params = params or ValveParameters.reference()
     return {"suction_limit": suction_limit(params), "oil_closing": oil_closing_time(params),
+            "area_ratio": area_ratio(params), "main_steam_command": main_steam_command(params),
             "crack_resolution_1e-5": crack_resolution(params, 1e-5),
             "crack_resolution_1e-4": crack_resolution(params, 1e-4),
             "step_control": readme_summary(stored()),
