@@ -14,10 +14,10 @@ from valve_tools.reporting import readme
 ROOT = Path(__file__).resolve().parents[1]
 TEXT = (ROOT / "README.md").read_text(encoding="utf-8")
 IMAGES = re.findall(r"!\[[^\]]*\]\((docs/img/[^)]+\.png)\)", TEXT)
-#: The spans that valve-readme writes from runs of the FMU (the examples' and Table 2's);
-#: the Table 2 deviations are checked against tests/test_table1.py's runs there.
-RUN_FACTS = {"table2_phase1", "table2_phase2", "bypass_peak_fast", "bypass_peak_gradual",
-             "feed_engines", "feed_one_step"}
+#: The spans that valve-readme writes from runs of the FMU (the examples'). Table 2 is
+#: quoted in ``calibration_summary``, from the stored figure table, which
+#: tests/test_table1.py checks against the FMU's runs.
+RUN_FACTS = {"bypass_peak_fast", "bypass_peak_gradual", "feed_engines", "feed_one_step"}
 MEASURED = {"resting_cost"}  # costs: measured by `valve-readme --costs`, not computed
 
 
