@@ -16,7 +16,8 @@ for folder in (ROOT / "src", ROOT / "fmu_src"):  # without `pip install -e .`
 #: benchmarks/mutation.py runs the tests against mutants and seeded bugs: hypothesis then
 #: stops at the first failing example (no shrinking, which can take minutes) and keeps no
 #: database.
-settings.register_profile("mutation", phases=[Phase.explicit, Phase.reuse, Phase.generate],
+settings.register_profile("mutation", phases=[Phase.explicit, Phase.reuse, Phase.generate,
+                                       Phase.target],
                           database=None)
 if os.environ.get("VALVE_MUTATION_RUN") or os.environ.get("VALVE_SEEDED_RUN"):
     settings.load_profile("mutation")
@@ -63,3 +64,32 @@ def valve_fmu(tmp_path_factory):
         return path
     from valve_tools.packaging.build import build_fmu
     return build_fmu(tmp_path_factory.mktemp("fmu") / "valve.fmu")
+
+
+# --- the FMU's runs of the paper's cases, shared by the files that check them ---------------
+@pytest.fixture(scope="session")
+def reference_runs(valve_fmu):
+    """Tables 1 and 2 through the FMU (fmpy, fresh processes, 1e-5 s): (figures, runs)."""
+    from valve_tools.studies.validate import run_reference_cases
+    return run_reference_cases(valve_fmu)
+
+
+@pytest.fixture(scope="session")
+def table4_runs(valve_fmu):
+    """Table 4's cases (no oil, fully filled) through the FMU as the reference cases run:
+    {case: trajectory}."""
+    from valve_tools.figures.reference import CASES
+    from valve_tools.running.fmu_run import REFERENCE_CSV, simulate
+    from valve_tools.studies.validate import REFERENCE_INTERVAL
+    return {case: simulate(valve_fmu, str(REFERENCE_CSV), stop_time=0.8,
+                           output_interval=REFERENCE_INTERVAL, start_values=CASES[case],
+                           fresh_process=True) for case in ("no_oil", "full_oil")}
+
+
+@pytest.fixture(scope="session")
+def quick_report(valve_fmu, tmp_path_factory):
+    """The validation report in --quick mode (its Table 3 runs through the FMU): its folder."""
+    from valve_tools.cli import report as report_cli
+    folder = tmp_path_factory.mktemp("report") / "report"
+    assert report_cli.main(["--fmu", str(valve_fmu), "--output", str(folder), "--quick"]) == 0
+    return folder

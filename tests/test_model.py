@@ -915,6 +915,29 @@ def test_a_creep_at_the_crack_pressure_is_stopped_when_the_force_reverses():
     assert (model.x, model.v, model.phase) == (0.0, 0.0, SEATED)
 
 
+def test_a_stop_that_rounds_onto_the_seat_is_a_seating():
+    """Found by the properties (issue 17): without friction, held at its crack pressure,
+    the poppet rocks on the seat at round-off amplitude, and a velocity zero located a few
+    1e-21 m below the seat was clamped onto it as "stopped": the next break-away was a
+    second crack without a seating between. A stop on the seat (or at the collar) is now
+    an arrival there."""
+    p = reference().with_changes(
+        f=0.0, k=86792.6, D_piston=0.11544647934439009, x_stroke=0.04727181122297999,
+        m=5.412391531113171, p_vapour=12137.5, D_seat=0.19143779762691196, C_d=0.6155,
+        rho_oil=869.65, d_orifice=0.005, g=0.0, x_c=0.02478933755270034,
+        D_stem=0.09235718347551208, x_air=0.05051196536353737, h=1e-5)
+    crack = p.p_ambient + p.crack_pressure_gauge(P_UP)
+    model, t = ValveModel(p, event_history=None), 0.0
+    for level, until in ((crack + 3e3, 0.25), (crack, 0.45), (P_OPEN, 0.6), (P_AMB, 0.65)):
+        while t < until:
+            model.advance(t + 3.3e-4, level, P_UP)
+            t += 3.3e-4
+    seat = [name for name in names(model) if name in ("left_seat", "seated")]
+    assert seat[::2] == ["left_seat"] * len(seat[::2]) and len(seat) >= 4
+    assert seat[1::2] == ["seated"] * len(seat[1::2])
+    assert model.counts["left_seat"] == model.counts["seated"] == model.openings
+
+
 def test_a_step_below_the_floor_fails_and_keeps_the_state(monkeypatch):
     from valve_model import StepSizeError, motion
     monkeypatch.setattr(motion, "MIN_STEP", 1e-4)  # the 2 mm oil phase needs about 2e-5 s

@@ -34,17 +34,28 @@ def _design(values):
 #: Valves: the paper's quantities over wide ranges, the unknown geometry (piston, stem,
 #: seat, stroke), the friction, the preload, C_d, gravity (0 included), and one to three
 #: liquid layers of their own thicknesses and densities.
-designs = st.fixed_dictionaries({
-    "m": st.floats(2.0, 20.0), "k": st.floats(4e4, 1.2e5), "d_orifice": st.floats(1.5e-3, 6e-3),
-    "x_air_fraction": st.one_of(st.just(0.0), st.floats(0.0, 1.2)),
-    "rho_oil": st.floats(400.0, 2500.0),
-    "p_vapour": st.floats(0.0, 5e4), "f": st.floats(0.0, 200.0), "x_c": st.floats(0.0, 0.05),
-    "C_d": st.floats(0.5, 1.0), "g": st.one_of(st.just(0.0), st.floats(0.0, 20.0)),
-    "D_piston": st.floats(0.07, 0.12), "stem_fraction": st.floats(0.0, 0.8),
-    "D_seat": st.floats(0.1, 0.2), "x_stroke": st.floats(0.01, 0.05),
-    "n_layers": st.integers(1, 3), "oil_thickness_fraction": st.floats(0.0, 0.4),
-    "rho_layer2": st.floats(100.0, 2500.0), "layer2_thickness_fraction": st.floats(0.0, 0.4),
-    "rho_layer3": st.floats(100.0, 2500.0)}).map(_design)
+def _designs(friction):
+    return st.fixed_dictionaries({
+        "m": st.floats(2.0, 20.0), "k": st.floats(4e4, 1.2e5),
+        "d_orifice": st.floats(1.5e-3, 6e-3),
+        "x_air_fraction": st.one_of(st.just(0.0), st.floats(0.0, 1.2)),
+        "rho_oil": st.floats(400.0, 2500.0), "p_vapour": st.floats(0.0, 5e4), "f": friction,
+        "x_c": st.floats(0.0, 0.05), "C_d": st.floats(0.5, 1.0),
+        "g": st.one_of(st.just(0.0), st.floats(0.0, 20.0)),
+        "D_piston": st.floats(0.07, 0.12), "stem_fraction": st.floats(0.0, 0.8),
+        "D_seat": st.floats(0.1, 0.2), "x_stroke": st.floats(0.01, 0.05),
+        "n_layers": st.integers(1, 3), "oil_thickness_fraction": st.floats(0.0, 0.4),
+        "rho_layer2": st.floats(100.0, 2500.0),
+        "layer2_thickness_fraction": st.floats(0.0, 0.4),
+        "rho_layer3": st.floats(100.0, 2500.0)}).map(_design)
+
+
+designs = _designs(st.one_of(st.just(0.0), st.floats(0.1, 200.0)))
+#: For the properties that compare the events of two numerically different runs: with no
+#: friction a valve held at its crack pressure rocks on the seat at round-off amplitude
+#: (1e-17 m), and whether a step ends on the seat or 1e-21 m above it (seated or stopped)
+#: is round-off's choice, not the model's. A friction of 0.1 N or more gives it a dead band.
+rubbing_designs = _designs(st.floats(0.1, 200.0))
 
 
 def crack_of(design):
@@ -59,7 +70,7 @@ def near_crack(crack, p_ambient=1e5):
 
 
 @st.composite
-def valves(draw):
+def valves(draw, designs=designs):
     """A design and a history of held command levels (Pa abs): a first one that mostly
     opens it (the crack pressure to 2.5 times it, or within +-1 % of it) for 20-500 ms,
     up to three more of 5-300 ms from ambient to 2.5 times the crack pressure or near it,
@@ -246,7 +257,7 @@ def function_run(params, command, stop, step, **numerics):
 
 
 @settings(max_examples=8, **SETTINGS)
-@given(design=designs, filling=fillings, oscillation=oscillations, h=largest_steps,
+@given(design=rubbing_designs, filling=fillings, oscillation=oscillations, h=largest_steps,
        step=comm_steps)
 @example(design=PAPER, filling=5e-3, oscillation=(-0.1e5 / 18.32e5, 2e5 / 18.32e5, 5.0),
          h=1e-2, step=1e-2)  # the issue's: 19.3 +- 2 bar, x_air 5 mm, one read per 10 ms ...
@@ -320,7 +331,7 @@ def test_the_fmu_is_the_plain_model(fmu, valve, step):
 
 
 @settings(max_examples=15, **SETTINGS)
-@given(valve=valves(), split=st.floats(0.05, 0.95))
+@given(valve=valves(rubbing_designs), split=st.floats(0.05, 0.95))
 @example(valve=(PAPER, CYCLE), split=0.3)
 def test_splitting_a_step_in_two_changes_nothing(valve, split):
     """With the internal step much shorter than the communication step, a split only moves
@@ -332,15 +343,20 @@ def test_splitting_a_step_in_two_changes_nothing(valve, split):
     where 1e-7 of x itself is below the integrator's error). That error also moves an
     event a little (1.5e-10 s at a layer boundary in one example); in the fast transient
     after it the two runs then differ by the rate of change times that shift, |v| dt in x
-    and |F_net| / m dt in v, which is added. (At the default h = 2e-3 s, longer than the
-    halves of a 2e-3 s step, they agree to the integrator's error instead:
-    tests/test_fmu.py.)"""
+    and |F_net| / m dt in v, which is added. Where the suction reaches its cavitation
+    limit on a closing, the acceleration has a kink in v that is not located as an event:
+    the RK4 step across it is less accurate than its error estimate says (both runs within
+    the tolerance, 4e-6 apart in one example at 1e-4 and 1e-6 alike), so from there until
+    the poppet rests again the two are held to the step control's tolerance of the same
+    scale. (At the default h = 2e-3 s, longer than the halves of a 2e-3 s step, they agree
+    to the integrator's error instead: tests/test_fmu.py.)"""
     design, history = valve
     step = 2e-3
     params = REFERENCE.with_changes(h=2e-5, **design)
     command, stop = command_of(history)
     whole = ValveModel(params, event_history=None)
     halves = ValveModel(params, event_history=None)
+    kinked = False  # since the suction last reached its cavitation limit, in motion
     for k in range(int(math.ceil(stop / step))):
         t0, p_c = k * step, command(k * step)
         whole.advance(t0 + step, p_c, UPSTREAM)
@@ -349,9 +365,13 @@ def test_splitting_a_step_in_two_changes_nothing(valve, split):
         shift = 0.0  # s: how far the latest event moved between the two runs
         if whole.events and halves.events and whole.events[-1][1] == halves.events[-1][1]:
             shift = abs(whole.events[-1][0] - halves.events[-1][0])
-        rate = abs(whole.readout(p_c, UPSTREAM)["F_net"]) / params.m
-        assert abs(halves.x - whole.x) <= (1e-7 * max(abs(whole.x), params.x_floor)
+        out = whole.readout(p_c, UPSTREAM)
+        rate = abs(out["F_net"]) / params.m
+        kinked = (kinked or out["F_damping"] >= params.cavitation_force * (1 - 1e-12)) and (
+            whole.direction != 0 or halves.direction != 0)
+        relative = whole.tolerance if kinked else 1e-7
+        assert abs(halves.x - whole.x) <= (relative * max(abs(whole.x), params.x_floor)
                                            + abs(whole.v) * shift), k
-        assert abs(halves.v - whole.v) <= (1e-7 * max(abs(whole.v), params.v_floor)
+        assert abs(halves.v - whole.v) <= (relative * max(abs(whole.v), params.v_floor)
                                            + rate * shift), k
     assert [e[1] for e in halves.events] == [e[1] for e in whole.events]

@@ -1,6 +1,6 @@
 """The validation report (``valve-report``), in --quick mode, against direct measurements.
 
-The report is written once per module into a temporary folder (about 15-25 s). Its tables
+The report is written once per session into a temporary folder (``quick_report``, tests/conftest.py) (about 15-25 s). Its tables
 are compared with runs of the same FMU made here through ``fmu_run.simulate`` and
 ``metrics.measure_opening`` with the settings the report records in ``report.json``.
 """
@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from valve_tools.cli import report as report_cli
 from valve_tools.reporting import report
 from valve_tools.studies import provenance
 from valve_tools.running.fmu_run import simulate
@@ -22,13 +21,6 @@ from valve_tools.figures.metrics import FULLY_OPEN, measure_opening
 from valve_tools.figures.reference import ALL_FIGURES, CASES
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-
-
-@pytest.fixture(scope="module")
-def quick_report(valve_fmu, tmp_path_factory):
-    folder = tmp_path_factory.mktemp("report") / "report"
-    assert report_cli.main(["--fmu", str(valve_fmu), "--output", str(folder), "--quick"]) == 0
-    return folder
 
 
 def table_cell(markdown, label, column):

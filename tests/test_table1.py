@@ -12,12 +12,7 @@ import pytest
 
 from valve_tools.figures.reference import ALL_FIGURES
 from valve_tools.studies.validate import (CRACK_ABS_TOLERANCE, DURATION_REL_TOLERANCE,
-                                  acceptance_failures, run_reference_cases)
-
-
-@pytest.fixture(scope="module")
-def reference_runs(valve_fmu):
-    return run_reference_cases(valve_fmu)
+                                          acceptance_failures)
 
 
 @pytest.mark.parametrize("case", ["4mm", "2mm"])
@@ -54,7 +49,7 @@ def test_the_runs_used_the_model_bundled_in_the_fmu(reference_runs):
 
 
 @pytest.mark.parametrize("case", ["no_oil", "full_oil"])
-def test_fmu_measurement_agrees_with_the_calibrations_exact_events(valve_fmu, case):
+def test_fmu_measurement_agrees_with_the_calibrations_exact_events(table4_runs, case):
     """One definition everywhere: the figures measured from the FMU's sampled outputs equal
     the calibration's, taken from the model's exact events, to one communication step.
 
@@ -62,15 +57,10 @@ def test_fmu_measurement_agrees_with_the_calibrations_exact_events(valve_fmu, ca
     there and leaves it within the same step; the peak-hold output x_max still shows the
     arrival (phase and x alone do not)."""
     from valve_model import load_calibration
-    from valve_tools.running.fmu_run import REFERENCE_CSV, simulate
     from valve_tools.figures.metrics import measure_opening
-    from valve_tools.figures.reference import CASES
     from valve_tools.studies.validate import REFERENCE_INTERVAL
 
-    traj = simulate(valve_fmu, str(REFERENCE_CSV), stop_time=0.8,
-                    output_interval=REFERENCE_INTERVAL, start_values=CASES[case],
-                    fresh_process=True)
-    ours = measure_opening(traj).duration
+    ours = measure_opening(table4_runs[case]).duration
     exact = load_calibration()["figures"][f"duration_{case}"]
     assert ours == pytest.approx(exact, abs=REFERENCE_INTERVAL)
 

@@ -740,7 +740,7 @@ class ValveModel:
                     self._too_short(t, x, v, retry, err, end_stable, shortest)
                 step, rejected, cut = retry, True, False
             if reverses:  # stopped at once: at rest, the net force decides what follows
-                self._record(t, STOPPED, v)
+                self._record(t, self._stop_at(x), v)
                 v, d, configured = 0.0, 0, False
                 continue
             counts[n] += 1
@@ -788,6 +788,11 @@ class ValveModel:
         return (n, c, bound, suction, accel, 2.0 * c * inv_m, top_speed,
                 1.0 / (c * inv_m) if c > 0.0 else 0.0)
 
+    def _stop_at(self, x):
+        """The event of coming to rest at x: on the seat, at the collar, or mid-stroke (a
+        stop whose position rounds onto a stop is an arrival there, at its speed)."""
+        return SEAT_REACHED if x <= 0.0 else FULL_STROKE if x >= self.params.x_stroke else STOPPED
+
     def _event(self, accel, t, x, v, d, x_max, step, bound, x1, v1, t_next):
         """The state after a step (from t, x, v, ending at t_next with x1, v1) in which x
         crossed ``bound`` or v reversed: the first of them located to round-off, the
@@ -802,6 +807,8 @@ class ValveModel:
                 x1, v1 = rk4_step(accel, t, x, v, h_retry)
                 if v1 * d > 0.0:
                     return t + h_retry, x1, v1, d, x_max
+            if x <= 0.0 or x >= x_stroke:  # it never left the seat or the collar
+                self._record(t, self._stop_at(x), 0.0)
             return t_next, x, v, 0, x_max
         s_event, kind = step, None
         if crosses:
@@ -816,7 +823,7 @@ class ValveModel:
         t += s_event
         if kind == "velocity":
             x, v, d = min(max(x_e, 0.0), x_stroke), 0.0, 0
-            self._record(t, STOPPED, v_e)
+            self._record(t, self._stop_at(x), v_e)
         elif d > 0 and bound == x_stroke:
             x, v, d = x_stroke, 0.0, 0
             self._record(t, FULL_STROKE, v_e)
