@@ -261,11 +261,22 @@ def _junit(path):
 
 
 # --- the document ------------------------------------------------------------------------------
+def properties(seeded):
+    """[{name, bugs}] of every property: the seeded bugs it fails on."""
+    tests = sorted({test for outcome in seeded["outcome"].values() for test in outcome
+                    if test.startswith("test_properties::")})
+    return [{"name": test.split("::", 1)[1],
+             "bugs": [bug for bug, outcome in seeded["outcome"].items()
+                      if outcome.get(test) is False]} for test in tests]
+
+
 def write(data):
     import jinja2
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATE.parent)),
                              keep_trailing_newline=True, trim_blocks=True, lstrip_blocks=True)
-    DOC.write_text(env.get_template(TEMPLATE.name).render(**data), encoding="utf-8")
+    text = env.get_template(TEMPLATE.name).render(properties=properties(data["seeded"]),
+                                                  **data)
+    DOC.write_text(text, encoding="utf-8")
 
 
 def main(argv=None):

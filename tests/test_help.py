@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = ("examples/paper_table3_study.py", "examples/feed_system.py",
            "examples/duty_cycle.py", "examples/turbine_bypass.py", "benchmarks/speed.py",
            "benchmarks/fmu_memory.py", "benchmarks/study_throughput.py",
-           "benchmarks/threads.py", "benchmarks/host_fuzz.py")
+           "benchmarks/threads.py", "benchmarks/host_fuzz.py", "benchmarks/mutation.py")
 DANGLING = {"a", "an", "and", "as", "at", "by", "for", "from", "in", "of", "on", "or", "the",
             "to", "with"}
 
