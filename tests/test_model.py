@@ -681,6 +681,13 @@ def test_bad_parameters_raise_naming_them(changes, quantity):
 
 
 
+def test_the_parameters_as_a_dict_make_the_same_parameters():
+    p = reference().with_changes(n_layers=2, d_orifice=3e-3)
+    values = p.as_dict()
+    assert list(values) == [f.name for f in __import__("dataclasses").fields(p)]
+    assert ValveParameters(**values) == p and values["n_layers"] == 2
+
+
 def test_bad_command_curve_raises():
     with pytest.raises(ValueError, match="tau"):
         FirstOrderRise(p_supply=40e5, tau=0.0)
