@@ -45,7 +45,7 @@ MUTATED = {"valve_model": ROOT / "fmu_src" / "valve_model",
 #: The fast subset: closed forms, hand derivations, invariants, properties, the slave in
 #: this process (about 30 s together; the FMU's tests are left out by tests/conftest.py).
 MUTATION_TESTS = ("test_model.py", "test_derivations.py", "test_plant.py",
-                  "test_properties.py", "test_slave.py")
+                  "test_properties.py", "test_slave.py", "test_command.py")
 #: String mutations change messages and names only: checked through the FMU elsewhere.
 DISABLED_MUTATIONS = ("string.wrap", "string.lower", "string.upper", "string.method.swap")
 
@@ -149,12 +149,40 @@ def stage(work):
             _copy_tree(source, work / "src" / name)
         else:
             shutil.copy2(source, work / "src" / name)
+    stage_tests(work)
+
+
+def stage_tests(work):
+    """The test subset and the configuration, anew (the code staged stays)."""
+    if (work / "tests").exists():
+        shutil.rmtree(work / "tests")
     (work / "tests").mkdir()
     for name in ("conftest.py",) + MUTATION_TESTS:
         shutil.copy2(ROOT / "tests" / name, work / "tests" / name)
     tests = ", ".join(f'"tests/{name}"' for name in MUTATION_TESTS)
     disabled = ", ".join(f'"{name}"' for name in DISABLED_MUTATIONS)
     (work / "pyproject.toml").write_text(PYPROJECT.format(tests=tests, disabled=disabled))
+
+
+def rerun_mutmut(work, jobs):
+    """The mutants not killed in ``work``'s last run, again, with the tests as they are now
+    (the code must be the one staged: ``stage`` copies it). Returns (results, seconds)."""
+    for name, source in MUTATED.items():  # the staged code is the code
+        staged = work / "src" / name
+        files = [source] if source.is_file() else sorted(source.glob("*.py"))
+        for path in files:
+            mine = staged if source.is_file() else staged / path.name
+            if mine.read_bytes() != path.read_bytes():
+                raise SystemExit(f"{path} changed since it was staged: run --part mutmut")
+    names = [m for m, status in results(work).items() if status not in ("killed", "timeout")]
+    stage_tests(work)
+    started = time.perf_counter()
+    with open(work / "mutmut-rerun.log", "w", encoding="utf-8") as log:
+        proc = _mutmut(work, "run", "--max-children", str(jobs), *names, stdout=log,
+                       stderr=subprocess.STDOUT)
+    if proc.returncode != 0:
+        raise SystemExit(f"mutmut run failed ({proc.returncode}): see {work}/mutmut-rerun.log")
+    return results(work), time.perf_counter() - started
 
 
 def _mutmut(work, *args, **kwargs):
@@ -283,17 +311,23 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--jobs", type=int, default=2, help="mutants tested at once "
                         "(default %(default)s)")
-    parser.add_argument("--part", choices=("mutmut", "seeded", "both"), default="both",
-                        help="which part to run; the other is kept from the last run's "
-                             "data in --work (default %(default)s)")
+    parser.add_argument("--part", choices=("mutmut", "rerun", "seeded", "both"),
+                        default="both",
+                        help="which part to run (rerun: the mutants the last mutmut run did "
+                             "not kill, with the tests as they are now); the other is kept "
+                             "from the last run's data in --work (default %(default)s)")
     parser.add_argument("--work", type=Path, default=ROOT / "build" / "mutation",
                         help="working folder, not tracked (default build/mutation)")
     args = parser.parse_args(argv)
     args.work.mkdir(parents=True, exist_ok=True)
     data_file = args.work / "data.json"
     data = json.loads(data_file.read_text()) if data_file.is_file() else {}
-    if args.part in ("mutmut", "both"):
-        statuses, seconds = run_mutmut(args.work / "mutmut", args.jobs)
+    if args.part in ("mutmut", "rerun", "both"):
+        if args.part == "rerun":
+            first = data["mutmut"]["seconds"]
+            statuses, rerun = rerun_mutmut(args.work / "mutmut", args.jobs)
+        else:
+            (statuses, first), rerun = run_mutmut(args.work / "mutmut", args.jobs), None
         survivors = []
         for mutant, status in sorted(statuses.items()):
             if status in ("killed", "timeout"):
@@ -305,7 +339,7 @@ def main(argv=None):
                               "reason": reason})
         by_file, total = summary(statuses)
         data["mutmut"] = {"by_file": by_file, "total": total, "survivors": survivors,
-                          "seconds": seconds, "jobs": args.jobs,
+                          "seconds": first, "rerun_seconds": rerun, "jobs": args.jobs,
                           "tests": list(MUTATION_TESTS),
                           "disabled": list(DISABLED_MUTATIONS)}
     if args.part in ("seeded", "both"):

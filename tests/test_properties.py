@@ -8,6 +8,7 @@ to 1e-2 s) agree with a tight-tolerance reference, the FMU is the plain model, a
 splitting a step changes nothing."""
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -98,6 +99,12 @@ fillings = st.one_of(st.just(0.0), st.floats(0.0, 0.04))
 oscillations = st.tuples(st.one_of(st.floats(-0.01, 0.01), st.floats(-0.11, 0.11)),
                          st.floats(0.027, 0.22), st.floats(1.0, 20.0))
 SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+
+
+def examples(n):
+    """n examples; a third of them (at least 3) when benchmarks/mutation.py runs the tests
+    against each of its mutants, where the full count would cost hours."""
+    return max(3, n // 3) if os.environ.get("VALVE_MUTATION_RUN") else n
 #: Always among the examples: the paper's valve opened, held and closed again.
 PAPER = {"m": REFERENCE.m, "k": REFERENCE.k, "d_orifice": 4e-3, "x_air": 15e-3,
          "rho_oil": 1960.0, "p_vapour": REFERENCE.p_vapour}
@@ -152,7 +159,7 @@ def assert_possible(model, rows, params):
     event(f"deepest fluid at the orifice: layer {max(r['layer'] for r in rows)}")
 
 
-@settings(max_examples=25, **SETTINGS)
+@settings(max_examples=examples(25), **SETTINGS)
 @given(valve=valves(), step=steps, h=largest_steps)
 @example(valve=(PAPER, CYCLE), step=1e-3, h=REFERENCE.h)
 @example(valve=(dict(PAPER, x_air=0.0), CYCLE), step=1e-2, h=1e-2)
@@ -171,7 +178,7 @@ below_crack = st.one_of(st.floats(0.99, 1.0, exclude_max=True), st.floats(0.0, 0
 above_crack = st.floats(-6.0, -2.0).map(lambda e: 10.0 ** e)
 
 
-@settings(max_examples=25, **SETTINGS)
+@settings(max_examples=examples(25), **SETTINGS)
 @given(design=designs, below=below_crack, step=steps)
 @example(design=PAPER, below=0.999, step=1e-3)
 def test_a_valve_below_its_crack_pressure_never_moves(design, below, step):
@@ -182,7 +189,7 @@ def test_a_valve_below_its_crack_pressure_never_moves(design, below, step):
     assert all(r["x"] == 0.0 and r["phase"] == 0 for r in rows) and model.event_count == 0
 
 
-@settings(max_examples=25, **SETTINGS)
+@settings(max_examples=examples(25), **SETTINGS)
 @given(design=designs, above=above_crack, step=steps)
 @example(design=PAPER, above=1e-4, step=1e-3)
 def test_a_valve_just_above_its_crack_pressure_leaves_the_seat(design, above, step):
@@ -195,7 +202,7 @@ def test_a_valve_just_above_its_crack_pressure_leaves_the_seat(design, above, st
     assert model.first[LEFT_SEAT] == (0.0, 0.0) and rows[-1]["x"] > 0.0
 
 
-@settings(max_examples=10, **SETTINGS)
+@settings(max_examples=examples(10), **SETTINGS)
 @given(valve=valves())
 @example(valve=(PAPER, CYCLE))
 @example(valve=(LAYERS, CYCLE))
@@ -256,7 +263,7 @@ def function_run(params, command, stop, step, **numerics):
     return model, rows
 
 
-@settings(max_examples=8, **SETTINGS)
+@settings(max_examples=examples(8), **SETTINGS)
 @given(design=rubbing_designs, filling=fillings, oscillation=oscillations, h=largest_steps,
        step=comm_steps)
 @example(design=PAPER, filling=5e-3, oscillation=(-0.1e5 / 18.32e5, 2e5 / 18.32e5, 5.0),
@@ -281,7 +288,7 @@ def test_oscillating_commands_agree_with_a_tight_reference(design, filling, osci
         assert abs(r["v"] - ref["v"]) <= 1e-2 * peak
 
 
-@settings(max_examples=12, **SETTINGS)
+@settings(max_examples=examples(12), **SETTINGS)
 @given(design=designs, filling=fillings, oscillation=oscillations, h=largest_steps,
        step=comm_steps)
 @example(design=PAPER, filling=5e-3, oscillation=(-0.1e5 / 18.32e5, 2e5 / 18.32e5, 5.0),
@@ -308,7 +315,7 @@ def fmu(valve_fmu):
         yield instance
 
 
-@settings(max_examples=10, **SETTINGS)
+@settings(max_examples=examples(10), **SETTINGS)
 @given(valve=valves(), step=steps)
 @example(valve=(PAPER, CYCLE), step=1e-3)
 # a rest at full stroke that the front completes alone, whose catch-up step ends an ulp
@@ -330,7 +337,7 @@ def test_the_fmu_is_the_plain_model(fmu, valve, step):
     assert fmu.get("openings", "t_seat") == (rows[-1]["openings"], rows[-1]["t_seat"])
 
 
-@settings(max_examples=15, **SETTINGS)
+@settings(max_examples=examples(15), **SETTINGS)
 @given(valve=valves(rubbing_designs), split=st.floats(0.05, 0.95))
 @example(valve=(PAPER, CYCLE), split=0.3)
 def test_splitting_a_step_in_two_changes_nothing(valve, split):
