@@ -84,6 +84,7 @@ def test_without_a_compiler_the_fmu_keeps_pythonfmus_binary_and_says_so(tmp_path
                            str(tmp_path / "plain.fmu"), "--no-cross-check"], env=env,
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines()[0] == f"{tmp_path / 'plain.fmu'} (fmpy validate: no problems)"
     assert "valve-build: WARNING: the FMU is built without its native front" in proc.stderr
     assert "no C compiler" in proc.stderr and "LD_PRELOAD" in proc.stderr
     names = zipfile.ZipFile(tmp_path / "plain.fmu").namelist()

@@ -296,7 +296,7 @@ def main(argv=None):
     except BuildError as exc:
         print(f"valve-build: {exc}", file=sys.stderr)
         return 1
-    print(path)
+    print(f"{path}" + ("" if args.no_validate else " (fmpy validate: no problems)"))
     if not args.no_cross_check:
         from valve_tools.packaging.cross_check import write_cross_check
         folder = args.cross_check or path.parent / "cross-check"
