@@ -13,7 +13,7 @@ Two parts, written together to ``docs/mutation-testing.md`` (from
    fast subset (``MUTATION_TESTS``) that reach the mutated function, fastest first, and
    stops at the first failure. The tests that run the FMU are left out (its bundled model
    is never mutated), and hypothesis does not shrink (tests/conftest.py). A survivor must
-   be killed by a test or listed in ``EQUIVALENT`` with its reason: the script exits 1
+   be killed by a test or explained in ``equivalent-mutants/`` with its reason: the script exits 1
    while any is unexplained.
 2. **Seeded bugs** (``SEEDED``): wrong physics written by hand, each applied to a copy of
    the repository (its FMU built from that copy), on which the properties and the
@@ -49,8 +49,19 @@ MUTATION_TESTS = ("test_model.py", "test_derivations.py", "test_plant.py",
 #: String mutations change messages and names only: checked through the FMU elsewhere.
 DISABLED_MUTATIONS = ("string.wrap", "string.lower", "string.upper", "string.method.swap")
 
-#: Survivors that no test can kill, by (function, line removed, line added), with why.
-EQUIVALENT = {}
+#: Survivors that no test can kill, each with why: ``equivalent-mutants/<module>.json``, a
+#: list of {"reason": ..., "mutants": [[function, line removed, line added], ...]}.
+EXPLAINED = Path(__file__).resolve().parent / "equivalent-mutants"
+
+
+def equivalent():
+    """{(function, removed, added): reason} of every explained survivor."""
+    out = {}
+    for path in sorted(EXPLAINED.glob("*.json")):
+        for group in json.loads(path.read_text(encoding="utf-8")):
+            for function, removed, added in group["mutants"]:
+                out[(function, removed, added)] = group["reason"]
+    return out
 
 
 @dataclass(frozen=True)
@@ -115,6 +126,11 @@ SEEDED = (
 )
 #: The tests each seeded bug is run against: every property, and the derivations.
 SEEDED_TESTS = ("tests/test_properties.py", "tests/test_derivations.py")
+#: A test still running after this many seconds fails (pytest-timeout): a bug can make the
+#: model take steps without end (the friction of the motion against that of Eq. (12)'s crack
+#: condition: a break-away taken back in every step), and a test that never ends is not one
+#: that passes. The slowest of them takes about 40 s on the correct model.
+SEEDED_TIMEOUT = 300
 
 
 def _copy_tree(source, target, ignore=()):
@@ -270,9 +286,9 @@ def run_seeded(work, jobs):
         env.pop("CI", None)
         env.pop("VALVE_FMU", None)
         subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                        "--timeout", str(SEEDED_TIMEOUT),
                         "--junitxml", str(report), *SEEDED_TESTS], cwd=copy, env=env,
-                       capture_output=True, text=True,
-                       timeout=1800)
+                       capture_output=True, text=True)
         outcome[bug.name] = _junit(report)
         print(f"  {bug.name}: {sum(not ok for ok in outcome[bug.name].values())} of "
               f"{len(outcome[bug.name])} tests fail", flush=True)
@@ -328,12 +344,12 @@ def main(argv=None):
             statuses, rerun = rerun_mutmut(args.work / "mutmut", args.jobs)
         else:
             (statuses, first), rerun = run_mutmut(args.work / "mutmut", args.jobs), None
-        survivors = []
+        survivors, explained = [], equivalent()
         for mutant, status in sorted(statuses.items()):
             if status in ("killed", "timeout"):
                 continue
             function, removed, added, body = diff_of(args.work / "mutmut", mutant)
-            reason = EQUIVALENT.get((function, removed, added))
+            reason = explained.get((function, removed, added))
             survivors.append({"mutant": mutant, "status": status, "function": function,
                               "removed": removed, "added": added, "diff": body,
                               "reason": reason})
@@ -346,7 +362,8 @@ def main(argv=None):
         outcome, seconds = run_seeded(args.work, args.jobs)
         data["seeded"] = {"bugs": [dict(name=b.name, path=b.path, what=b.what, old=b.old,
                                         new=b.new) for b in SEEDED],
-                          "outcome": outcome, "seconds": seconds}
+                          "outcome": outcome, "seconds": seconds,
+                          "timeout": SEEDED_TIMEOUT}
     data_file.write_text(json.dumps(data, indent=1))
     if "mutmut" in data and "seeded" in data:
         write(data)
