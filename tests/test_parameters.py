@@ -1,0 +1,68 @@
+"""The texts of ``valve_model.parameters``: every refusal of a parameter names the quantity,
+its value, its unit and the allowed range with its unit; the notes on implausible input
+pressures and on an air column longer than the stroke, word for word, and where they
+start."""
+
+import pytest
+
+from valve_model import ValveParameters
+from valve_model.parameters import (IMPLAUSIBLE_PRESSURE, liquid_never_reaches,
+                                    pressure_mistake)
+
+REFERENCE = ValveParameters.reference()
+
+
+@pytest.mark.parametrize("changes, message", [
+    (dict(m=-1.0), "m = -1.0 kg is outside the allowed range [0.001, 10000] kg"),
+    (dict(h=1.0), "h = 1.0 s is outside the allowed range [1e-09, 0.01] s"),
+    (dict(v_floor=0.0), "v_floor = 0.0 m/s is outside the allowed range [1e-09, 100] m/s"),
+    (dict(C_d=2.0), "C_d = 2.0 is outside the allowed range [0.001, 1]"),  # unit 1: none
+    (dict(tolerance=1.0), "tolerance = 1.0 is outside the allowed range [1e-12, 0.01]"),
+    (dict(m="heavy"), "m = 'heavy' is not a number (allowed: [0.001, 10000] kg)"),
+    (dict(rho_oil=None), "rho_oil = None is not a number (allowed: [0, 20000] kg/m3)"),
+    (dict(C_d=None), "C_d = None is not a number (allowed: [0.001, 1])"),
+    (dict(n_layers=1.5), "n_layers = 1.5 is not an integer (allowed: [1, 3])"),
+])
+def test_every_refusal_of_a_parameter_names_its_value_unit_and_range(changes, message):
+    with pytest.raises(ValueError) as refused:
+        REFERENCE.with_changes(**changes)
+    assert str(refused.value) == message
+
+
+def mistake(name, value, below, limit):
+    return (f"{name} = {value} Pa (absolute) is below {below} ({limit} Pa): inputs are "
+            f"absolute pressures in Pa. Bar entered as Pa? {value} bar is {{}} Pa. A gauge "
+            f"pressure entered as absolute? Add the ambient pressure (100000 Pa). The value "
+            f"is taken and the run goes on (said once for this input).")
+
+
+@pytest.mark.parametrize("value, p_vapour, below, limit, in_pa", [
+    ("1.23449", 2e3, "0.1 bar absolute", "10000", "1.234e+05"),
+    ("19.32", 2e3, "0.1 bar absolute", "10000", "1.932e+06"),
+    ("0", 2e3, "0.1 bar absolute", "10000", "0"),
+    ("5", 1e4, "0.1 bar absolute", "10000", "5e+05"),  # p_vapour at the limit: the limit
+    ("1.23449", 5e4, "p_vapour", "50000", "1.234e+05"),  # above it: p_vapour
+    ("20000", 5e4, "p_vapour", "50000", "2e+09"),
+])
+def test_an_implausibly_low_input_pressure_is_explained_word_for_word(value, p_vapour, below,
+                                                                      limit, in_pa):
+    text = pressure_mistake("p_upstream", float(value), p_vapour, 1e5)
+    assert text == mistake("p_upstream", value, below, limit).format(in_pa)
+
+
+@pytest.mark.parametrize("p_vapour", [0.0, 2e3, IMPLAUSIBLE_PRESSURE, 5e4])
+def test_the_note_on_a_low_pressure_starts_below_the_larger_limit(p_vapour):
+    """Nothing to say at the limit (0.1 bar absolute, or p_vapour if larger) and above."""
+    limit = max(IMPLAUSIBLE_PRESSURE, p_vapour)
+    assert pressure_mistake("p_command", limit, p_vapour, 1e5) is None
+    assert pressure_mistake("p_command", 1e6, p_vapour, 1e5) is None
+    assert pressure_mistake("p_command", limit * (1 - 1e-12), p_vapour, 1e5) is not None
+
+
+def test_an_air_column_longer_than_the_stroke_is_noted_in_mm():
+    assert liquid_never_reaches(0.015, 0.03) is None
+    assert liquid_never_reaches(0.03, 0.03) is None  # equal: the no-oil case, no note
+    assert liquid_never_reaches(0.0425, 0.0305) == (
+        "x_air = 42.5 mm is longer than the stroke x_stroke = 30.5 mm: the liquid never "
+        "reaches the orifice, and the valve runs as the no-oil case (the same as x_air = "
+        "x_stroke). Accepted.")
