@@ -44,8 +44,8 @@ MUTATED = {"valve_model": ROOT / "fmu_src" / "valve_model",
            "front_channel.py": ROOT / "fmu_src" / "front_channel.py"}
 #: The fast subset: closed forms, hand derivations, invariants, properties, the slave in
 #: this process (about 30 s together; the FMU's tests are left out by tests/conftest.py).
-MUTATION_TESTS = ("test_model.py", "test_derivations.py", "test_plant.py",
-                  "test_properties.py", "test_slave.py", "test_command.py")
+MUTATION_TESTS = ("test_model.py", "test_parameters.py", "test_derivations.py",
+                  "test_plant.py", "test_properties.py", "test_slave.py", "test_command.py")
 #: String mutations change messages and names only: checked through the FMU elsewhere.
 DISABLED_MUTATIONS = ("string.wrap", "string.lower", "string.upper", "string.method.swap")
 
@@ -126,11 +126,12 @@ SEEDED = (
 )
 #: The tests each seeded bug is run against: every property, and the derivations.
 SEEDED_TESTS = ("tests/test_properties.py", "tests/test_derivations.py")
-#: A test still running after this many seconds fails (pytest-timeout): a bug can make the
-#: model take steps without end (the friction of the motion against that of Eq. (12)'s crack
-#: condition: a break-away taken back in every step), and a test that never ends is not one
-#: that passes. The slowest of them takes about 40 s on the correct model.
-SEEDED_TIMEOUT = 300
+#: A test still running after this many seconds fails: a bug can make the model take steps
+#: without end (the friction of the motion against that of Eq. (12)'s crack condition: a
+#: break-away taken back in every step), and a test that never ends is not one that passes.
+#: The slowest (the FMU against the plain model, with the FMU's build) takes about a minute
+#: on the correct model on a busy machine.
+SEEDED_TIMEOUT = 180
 
 
 def _copy_tree(source, target, ignore=()):
@@ -181,8 +182,9 @@ def stage_tests(work):
 
 
 def rerun_mutmut(work, jobs):
-    """The mutants not killed in ``work``'s last run, again, with the tests as they are now
-    (the code must be the one staged: ``stage`` copies it). Returns (results, seconds)."""
+    """The mutants not killed in ``work``'s last run and not explained as equivalent, again,
+    with the tests as they are now (the code must be the one staged: ``stage`` copies it).
+    Returns (results, seconds)."""
     for name, source in MUTATED.items():  # the staged code is the code
         staged = work / "src" / name
         files = [source] if source.is_file() else sorted(source.glob("*.py"))
@@ -190,7 +192,9 @@ def rerun_mutmut(work, jobs):
             mine = staged if source.is_file() else staged / path.name
             if mine.read_bytes() != path.read_bytes():
                 raise SystemExit(f"{path} changed since it was staged: run --part mutmut")
-    names = [m for m, status in results(work).items() if status not in ("killed", "timeout")]
+    explained = equivalent()  # survivors explained as equivalent would only survive again
+    names = [m for m, status in results(work).items() if status not in ("killed", "timeout")
+             and diff_of(work, m)[:3] not in explained]
     stage_tests(work)
     started = time.perf_counter()
     with open(work / "mutmut-rerun.log", "w", encoding="utf-8") as log:
@@ -201,8 +205,16 @@ def rerun_mutmut(work, jobs):
     return results(work), time.perf_counter() - started
 
 
+#: A test of a mutant still running after this many seconds (wall clock) fails
+#: (pytest-timeout, through its PYTEST_TIMEOUT variable, which mutmut's configuration does
+#: not see): mutants of the step loop that never end then cost this, not mutmut's CPU-time
+#: limit of twice the covering tests' time (about 100 s for the model's loop). The slowest
+#: test takes 7.5 s alone; the margin is for two workers on a busy machine.
+MUTANT_TEST_TIMEOUT = 40
+
+
 def _mutmut(work, *args, **kwargs):
-    env = dict(os.environ, VALVE_MUTATION_RUN="1")
+    env = dict(os.environ, VALVE_MUTATION_RUN="1", PYTEST_TIMEOUT=str(MUTANT_TEST_TIMEOUT))
     env.pop("CI", None)
     return subprocess.run([sys.executable, "-m", "mutmut", *args], cwd=work, env=env,
                           text=True, **kwargs)
@@ -243,19 +255,21 @@ def diff_of(work, mutant):
     return function, " / ".join(removed), " / ".join(added), body.strip()
 
 
-COLUMNS = ("mutants", "killed", "timeout", "killed or timeout", "survived", "no tests",
-           "other")
+COLUMNS = ("mutants", "checked", "killed", "timeout", "killed or timeout", "survived",
+           "no tests", "not checked", "other")
 
 
 def summary(statuses):
-    """Counts by module and in all: mutants, killed, timed out (a mutant that makes the
-    tests run past their time limit, counted as killed), survived, reached by no test."""
+    """Counts by module and in all: mutants, checked, killed, timed out (a mutant that makes
+    the tests run past their time limit, counted as killed), survived, reached by no test,
+    not checked (a run stopped before it reached them)."""
     by_file = {}
     for mutant, status in statuses.items():
         module = re.split(r"\.x(?:ǁ|_)", mutant)[0]
         row = by_file.setdefault(module, dict.fromkeys(COLUMNS, 0))
         row["mutants"] += 1
         row[status if status in COLUMNS else "other"] += 1
+        row["checked"] += status != "not checked"
         if status in ("killed", "timeout"):
             row["killed or timeout"] += 1
     total = {k: sum(r[k] for r in by_file.values()) for k in COLUMNS}
@@ -264,35 +278,77 @@ def summary(statuses):
 
 # --- part 2: seeded bugs -----------------------------------------------------------------------
 def run_seeded(work, jobs):
-    """Each seeded bug on a copy of the repository: {bug: {test: passed?}}, seconds."""
+    """Each seeded bug on a copy of the repository: {bug: {test: passed?}}, seconds. A bug's
+    outcome is kept in its copy (``outcome.json``) and reused while the bug, the tests and
+    the source are the same (``_seeded_key``)."""
     started = time.perf_counter()
     outcome = {}
     for bug in SEEDED:
         copy = work / "seeded" / bug.name
-        if copy.exists():
-            shutil.rmtree(copy)
-        copy.mkdir(parents=True)
-        for part in ("fmu_src", "src", "tests", "examples"):
-            _copy_tree(ROOT / part, copy / part, ignore=("*.egg-info",))
-        for name in ("pyproject.toml", "build_fmu.py"):
-            shutil.copy2(ROOT / name, copy / name)
-        target = copy / bug.path
-        text = target.read_text(encoding="utf-8")
-        if text.count(bug.old) != 1:
-            raise SystemExit(f"seeded bug {bug.name}: its text is not found once in {bug.path}")
-        target.write_text(text.replace(bug.old, bug.new), encoding="utf-8")
-        report = copy / "report.json"
-        env = dict(os.environ, VALVE_SEEDED_RUN="1")
-        env.pop("CI", None)
-        env.pop("VALVE_FMU", None)
-        subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-                        "--timeout", str(SEEDED_TIMEOUT),
-                        "--junitxml", str(report), *SEEDED_TESTS], cwd=copy, env=env,
-                       capture_output=True, text=True)
-        outcome[bug.name] = _junit(report)
+        kept, key = copy / "outcome.json", _seeded_key(bug)
+        if kept.is_file() and json.loads(kept.read_text())["key"] == key:
+            outcome[bug.name] = json.loads(kept.read_text())["outcome"]
+        else:
+            outcome[bug.name] = _seeded_outcome(bug, copy)
+            kept.write_text(json.dumps({"key": key, "outcome": outcome[bug.name]}, indent=1))
         print(f"  {bug.name}: {sum(not ok for ok in outcome[bug.name].values())} of "
               f"{len(outcome[bug.name])} tests fail", flush=True)
     return outcome, time.perf_counter() - started
+
+
+def _seeded_key(bug):
+    """A digest of what a seeded bug's outcome depends on: the bug, the code, the tests."""
+    import hashlib
+    digest = hashlib.sha256(repr((bug.path, bug.old, bug.new, SEEDED_TESTS,
+                                  SEEDED_TIMEOUT)).encode())
+    code = [path for part in ("fmu_src", "src") for pattern in ("*.py", "*.json")
+            for path in sorted((ROOT / part).rglob(pattern)) if "egg-info" not in str(path)]
+    for path in code + [ROOT / "tests" / "conftest.py"] + [ROOT / t for t in SEEDED_TESTS]:
+        digest.update(path.relative_to(ROOT).as_posix().encode() + path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _seeded_outcome(bug, copy):
+    """{test: passed?} of the seeded tests on a copy with ``bug`` written in, each test
+    function in a pytest process of its own: one that has not ended after SEEDED_TIMEOUT
+    counts as failed (pytest-timeout alone cannot stop it: hypothesis runs the example
+    again after the timeout, and a bug can make that example step without end)."""
+    if copy.exists():
+        shutil.rmtree(copy)
+    copy.mkdir(parents=True)
+    for part in ("fmu_src", "src", "tests", "examples"):
+        _copy_tree(ROOT / part, copy / part, ignore=("*.egg-info",))
+    for name in ("pyproject.toml", "build_fmu.py"):
+        shutil.copy2(ROOT / name, copy / name)
+    target = copy / bug.path
+    text = target.read_text(encoding="utf-8")
+    if text.count(bug.old) != 1:
+        raise SystemExit(f"seeded bug {bug.name}: its text is not found once in {bug.path}")
+    target.write_text(text.replace(bug.old, bug.new), encoding="utf-8")
+    env = dict(os.environ, VALVE_SEEDED_RUN="1")
+    env.pop("CI", None)
+    env.pop("VALVE_FMU", None)
+
+    def pytest(report, *tests, timeout):
+        subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                        "--timeout", str(SEEDED_TIMEOUT - 30), "--junitxml", str(report),
+                        *tests],
+                       cwd=copy, env=env, capture_output=True, text=True, timeout=timeout)
+        return _junit(report)
+
+    listed = subprocess.run([sys.executable, "-m", "pytest", "-q", "--collect-only",
+                             "-p", "no:cacheprovider", *SEEDED_TESTS], cwd=copy, env=env,
+                            capture_output=True, text=True, check=True).stdout
+    nodes = sorted({line.split("[")[0] for line in listed.splitlines() if "::" in line})
+    out = {}
+    for i, node in enumerate(nodes):
+        name = Path(node.split("::")[0]).stem + "::" + node.split("::", 1)[1]
+        try:
+            results = pytest(copy / f"report-{i}.xml", node, timeout=SEEDED_TIMEOUT)
+            out.update(results)
+        except subprocess.TimeoutExpired:
+            out[name] = False  # did not end: the bug is caught
+    return out
 
 
 def _junit(path):
@@ -327,26 +383,34 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--jobs", type=int, default=2, help="mutants tested at once "
                         "(default %(default)s)")
-    parser.add_argument("--part", choices=("mutmut", "rerun", "seeded", "both"),
+    parser.add_argument("--part", choices=("mutmut", "rerun", "collect", "seeded", "both"),
                         default="both",
                         help="which part to run (rerun: the mutants the last mutmut run did "
-                             "not kill, with the tests as they are now); the other is kept "
-                             "from the last run's data in --work (default %(default)s)")
+                             "not kill, with the tests as they are now; collect: only read "
+                             "the results of a mutmut run in --work, e.g. one resumed by "
+                             "hand); the other is kept from the last run's data in --work "
+                             "(default %(default)s)")
+    parser.add_argument("--seconds", type=float, default=None,
+                        help="with --part collect: the wall time of that mutmut run")
     parser.add_argument("--work", type=Path, default=ROOT / "build" / "mutation",
                         help="working folder, not tracked (default build/mutation)")
     args = parser.parse_args(argv)
     args.work.mkdir(parents=True, exist_ok=True)
     data_file = args.work / "data.json"
     data = json.loads(data_file.read_text()) if data_file.is_file() else {}
-    if args.part in ("mutmut", "rerun", "both"):
+    if args.part in ("mutmut", "rerun", "collect", "both"):
+        first = data.get("mutmut", {}).get("seconds")
         if args.part == "rerun":
-            first = data["mutmut"]["seconds"]
             statuses, rerun = rerun_mutmut(args.work / "mutmut", args.jobs)
+        elif args.part == "collect":  # a run made by hand (resumed: `mutmut run` in --work)
+            statuses, rerun = results(args.work / "mutmut"), data.get("mutmut", {}).get(
+                "rerun_seconds")
+            first = args.seconds if args.seconds is not None else first
         else:
             (statuses, first), rerun = run_mutmut(args.work / "mutmut", args.jobs), None
         survivors, explained = [], equivalent()
         for mutant, status in sorted(statuses.items()):
-            if status in ("killed", "timeout"):
+            if status in ("killed", "timeout", "not checked"):
                 continue
             function, removed, added, body = diff_of(args.work / "mutmut", mutant)
             reason = explained.get((function, removed, added))
@@ -356,7 +420,7 @@ def main(argv=None):
         by_file, total = summary(statuses)
         data["mutmut"] = {"by_file": by_file, "total": total, "survivors": survivors,
                           "seconds": first, "rerun_seconds": rerun, "jobs": args.jobs,
-                          "tests": list(MUTATION_TESTS),
+                          "tests": list(MUTATION_TESTS), "test_timeout": MUTANT_TEST_TIMEOUT,
                           "disabled": list(DISABLED_MUTATIONS)}
     if args.part in ("seeded", "both"):
         outcome, seconds = run_seeded(args.work, args.jobs)
