@@ -45,7 +45,8 @@ MUTATED = {"valve_model": ROOT / "fmu_src" / "valve_model",
 #: The fast subset: closed forms, hand derivations, invariants, properties, the slave in
 #: this process (about 30 s together; the FMU's tests are left out by tests/conftest.py).
 MUTATION_TESTS = ("test_model.py", "test_parameters.py", "test_derivations.py",
-                  "test_plant.py", "test_properties.py", "test_slave.py", "test_command.py")
+                  "test_plant.py", "test_properties.py", "test_slave.py", "test_command.py",
+                  "test_command_edges.py")
 #: String mutations change messages and names only: checked through the FMU elsewhere.
 DISABLED_MUTATIONS = ("string.wrap", "string.lower", "string.upper", "string.method.swap")
 
