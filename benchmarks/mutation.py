@@ -44,9 +44,9 @@ MUTATED = {"valve_model": ROOT / "fmu_src" / "valve_model",
            "front_channel.py": ROOT / "fmu_src" / "front_channel.py"}
 #: The fast subset: closed forms, hand derivations, invariants, properties, the slave in
 #: this process (about 30 s together; the FMU's tests are left out by tests/conftest.py).
-MUTATION_TESTS = ("test_model.py", "test_parameters.py", "test_derivations.py",
-                  "test_plant.py", "test_properties.py", "test_slave.py", "test_command.py",
-                  "test_command_edges.py")
+MUTATION_TESTS = ("test_model.py", "test_model_states.py", "test_parameters.py",
+                  "test_derivations.py", "test_plant.py", "test_properties.py",
+                  "test_slave.py", "test_command.py", "test_command_edges.py")
 #: String mutations change messages and names only: checked through the FMU elsewhere.
 DISABLED_MUTATIONS = ("string.wrap", "string.lower", "string.upper", "string.method.swap")
 
@@ -183,9 +183,15 @@ def stage_tests(work):
 
 
 def rerun_mutmut(work, jobs):
-    """The mutants not killed in ``work``'s last run and not explained as equivalent, again,
-    with the tests as they are now (the code must be the one staged: ``stage`` copies it).
-    Returns (results, seconds)."""
+    """The mutants that ``work``'s mutmut run left (survived, or reached by no test) and that
+    are not explained as equivalent, each run again against the tests as they are now:
+    (results with theirs replaced by "killed"/"survived" or "timeout", seconds).
+
+    Not through ``mutmut run``: mutmut resets every verdict of the functions an edited test
+    file covers, and all of them when the test selection changes, so a new test file would
+    cost the whole run again. mutmut's own mechanism instead, in a copy of its mutants
+    (``rerun/``): MUTANT_UNDER_TEST selects one, the subset runs up to its first failure,
+    the files written since the run first (``--ff`` order is not kept across copies)."""
     for name, source in MUTATED.items():  # the staged code is the code
         staged = work / "src" / name
         files = [source] if source.is_file() else sorted(source.glob("*.py"))
@@ -194,16 +200,39 @@ def rerun_mutmut(work, jobs):
             if mine.read_bytes() != path.read_bytes():
                 raise SystemExit(f"{path} changed since it was staged: run --part mutmut")
     explained = equivalent()  # survivors explained as equivalent would only survive again
-    names = [m for m, status in results(work).items() if status not in ("killed", "timeout")
+    statuses = results(work)
+    names = [m for m, status in statuses.items() if status in ("survived", "no tests")
              and diff_of(work, m)[:3] not in explained]
-    stage_tests(work)
+    copy = work.parent / "rerun"
+    if copy.exists():
+        shutil.rmtree(copy)
+    _copy_tree(work / "mutants", copy)
+    shutil.rmtree(copy / "tests")
+    (copy / "tests").mkdir()
+    for name in ("conftest.py",) + MUTATION_TESTS:
+        shutil.copy2(ROOT / "tests" / name, copy / "tests" / name)
+    staged = {path.name: path.read_bytes() for path in (work / "tests").glob("*.py")}
+    order = sorted(MUTATION_TESTS, key=lambda name: staged.get(name) == (
+        ROOT / "tests" / name).read_bytes())  # new and edited files first
+    env = dict(os.environ, VALVE_MUTATION_RUN="1", PYTEST_TIMEOUT=str(MUTANT_TEST_TIMEOUT))
+    env.pop("CI", None)
+
+    def one(mutant):
+        proc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p",
+                               "no:cacheprovider", "-p", "no:randomly",
+                               *[f"tests/{name}" for name in order]], cwd=copy,
+                              env=dict(env, MUTANT_UNDER_TEST=mutant), capture_output=True,
+                              text=True)
+        return mutant, {0: "survived", 1: "killed"}.get(proc.returncode,
+                                                         f"error ({proc.returncode})")
+
     started = time.perf_counter()
-    with open(work / "mutmut-rerun.log", "w", encoding="utf-8") as log:
-        proc = _mutmut(work, "run", "--max-children", str(jobs), *names, stdout=log,
-                       stderr=subprocess.STDOUT)
-    if proc.returncode != 0:
-        raise SystemExit(f"mutmut run failed ({proc.returncode}): see {work}/mutmut-rerun.log")
-    return results(work), time.perf_counter() - started
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        for mutant, status in pool.map(one, names):
+            statuses[mutant] = status
+            print(f"  {mutant}: {status}", flush=True)
+    return statuses, time.perf_counter() - started
 
 
 #: A test of a mutant still running after this many seconds (wall clock) fails
@@ -245,7 +274,12 @@ def results(work):
 
 
 def diff_of(work, mutant):
-    """(function, line removed, line added, the diff) of a mutant."""
+    """(function, line removed, line added, the diff) of a mutant. ``mutmut show`` takes a
+    second or two, so the diffs are kept in ``work/diffs.json`` (``stage`` starts it anew)."""
+    cache = work / "diffs.json"
+    known = json.loads(cache.read_text(encoding="utf-8")) if cache.is_file() else {}
+    if mutant in known:
+        return tuple(known[mutant])
     text = _mutmut(work, "show", mutant, capture_output=True, check=True).stdout
     removed = [l[1:].strip() for l in text.splitlines()
                if l.startswith("-") and not l.startswith("---")]
@@ -253,7 +287,9 @@ def diff_of(work, mutant):
              if l.startswith("+") and not l.startswith("+++")]
     function = mutant.rsplit("__mutmut_", 1)[0]
     body = "\n".join(l for l in text.splitlines()[1:] if not l.startswith("#"))
-    return function, " / ".join(removed), " / ".join(added), body.strip()
+    known[mutant] = (function, " / ".join(removed), " / ".join(added), body.strip())
+    cache.write_text(json.dumps(known, ensure_ascii=False), encoding="utf-8")
+    return tuple(known[mutant])
 
 
 COLUMNS = ("mutants", "checked", "killed", "timeout", "killed or timeout", "survived",
@@ -283,17 +319,23 @@ def run_seeded(work, jobs):
     outcome is kept in its copy (``outcome.json``) and reused while the bug, the tests and
     the source are the same (``_seeded_key``)."""
     started = time.perf_counter()
-    outcome = {}
-    for bug in SEEDED:
+
+    def one(bug):
         copy = work / "seeded" / bug.name
         kept, key = copy / "outcome.json", _seeded_key(bug)
         if kept.is_file() and json.loads(kept.read_text())["key"] == key:
-            outcome[bug.name] = json.loads(kept.read_text())["outcome"]
-        else:
-            outcome[bug.name] = _seeded_outcome(bug, copy)
-            kept.write_text(json.dumps({"key": key, "outcome": outcome[bug.name]}, indent=1))
-        print(f"  {bug.name}: {sum(not ok for ok in outcome[bug.name].values())} of "
-              f"{len(outcome[bug.name])} tests fail", flush=True)
+            return bug.name, json.loads(kept.read_text())["outcome"]
+        found = _seeded_outcome(bug, copy)
+        kept.write_text(json.dumps({"key": key, "outcome": found}, indent=1))
+        return bug.name, found
+
+    outcome = {}
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(max_workers=jobs) as pool:  # bugs at once
+        for name, found in pool.map(one, SEEDED):
+            outcome[name] = found
+            print(f"  {name}: {sum(not ok for ok in found.values())} of {len(found)} tests "
+                  f"fail", flush=True)
     return outcome, time.perf_counter() - started
 
 
@@ -382,8 +424,8 @@ def write(data):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
-    parser.add_argument("--jobs", type=int, default=2, help="mutants tested at once "
-                        "(default %(default)s)")
+    parser.add_argument("--jobs", type=int, default=2,
+                        help="mutants (or seeded bugs) tested at once (default %(default)s)")
     parser.add_argument("--part", choices=("mutmut", "rerun", "collect", "seeded", "both"),
                         default="both",
                         help="which part to run (rerun: the mutants the last mutmut run did "

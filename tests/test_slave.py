@@ -9,8 +9,9 @@ import math
 import pytest
 
 import front_channel
-from poppet_valve import EVENTS, REST, PoppetValve
-from valve_model import ValveModel, ValveParameters, load_calibration, reference_history
+from poppet_valve import _STATE_VERSION, EVENTS, REST, PoppetValve, _checked_fmu_state
+from valve_model import (SPECS, TOLERANCE_RANGE, ValveModel, ValveParameters,
+                         load_calibration, reference_history)
 
 OK, WARNING, DISCARD, ERROR = 0, 1, 2, 3
 P_OPEN, P_UP = 30e5, 5e5
@@ -114,7 +115,11 @@ def test_a_fixed_parameter_after_initialization_is_refused_and_a_tunable_one_tak
 
 
 def test_liquid_set_while_open_waits_for_the_seat(unit):
-    unit.initialize(p_command=P_OPEN)
+    """Set while open, the inventory waits (also in a state taken meanwhile); at the seat it
+    takes effect, said as an event, and the next opening runs with it: the liquid reaches
+    the orifice at the new x_air."""
+    import json
+    unit.initialize(p_command=P_OPEN, k=80e3, d_orifice=3e-3)  # restored with these too
     t = 0.0
     for _ in range(5):
         assert unit.slave.do_step(t, 1e-3) is True
@@ -124,13 +129,27 @@ def test_liquid_set_while_open_waits_for_the_seat(unit):
     [(status, _, text)] = unit.messages()
     assert status == WARNING and "takes effect when the poppet is next seated" in text
     assert unit.get("x_air") == 15e-3
-    unit.set(p_command=1e5)
-    while unit.slave.get_integer([unit.refs["phase"]]) != [0]:
-        assert unit.slave.do_step(t, 1e-3) is True
-        t += 1e-3
-    assert unit.get("x_air") == 5e-3
-    assert any("the liquid inventory set earlier takes effect" in text
-               for _, _, text in unit.messages(OK))
+    restored = Slave()  # a state taken while the value waits keeps it waiting
+    restored.slave._set_fmu_state(json.loads(json.dumps(unit.slave._get_fmu_state())))
+    assert restored.messages(ERROR) == []
+    runs = []
+    for slave in (unit, restored):
+        slave.set(p_command=1e5)
+        run = []
+        while slave.slave.get_integer([slave.refs["phase"]]) != [0]:
+            assert slave.slave.do_step(slave.slave._model.t, 1e-3) is True
+            run.append(slave.get("x", "v"))
+        assert slave.get("x_air") == 5e-3
+        assert [(status, category) for status, category, text in slave.messages()
+                if "the liquid inventory set earlier takes effect (x_air = 0.005)" in text] == [
+            (OK, EVENTS)]
+        slave.set(p_command=P_OPEN)
+        while slave.get("x") < 7e-3:
+            assert slave.slave.do_step(slave.slave._model.t, 1e-3) is True
+            run.append(slave.get("x", "v"))
+        assert slave.slave.get_integer([slave.refs["layer"]]) == [1]  # liquid since 5 mm
+        runs.append(run)
+    assert runs[0] == runs[1]  # the restored state runs as the one it came from
 
 
 def test_a_state_restored_goes_on_as_the_run_it_came_from(unit):
@@ -192,6 +211,8 @@ def test_variables_of_other_types_and_unknown_references_are_refused(unit):
     assert len(texts) == 6
     for kind in ("Boolean", "String", "Boolean", "String", "Integer", "Real"):
         assert any(f"there is no {kind} variable with valueReference" in t for t in texts)
+    assert unit.slave.get_integer([vr]) == [0]  # x is a Real: refused, the neutral 0
+    assert f"there is no Integer variable with valueReference {vr}" in unit.messages(ERROR)[0][2]
     unit.slave.set_integer([unit.refs["n_layers"]], [2])  # before initialization: taken
     other = Slave()
     other.slave.set_integer([other.refs["n_layers"]], [2])
@@ -283,8 +304,12 @@ BROKEN = [
     (lambda s: s["model"].update(last_opening=-1.0), "without an arrival at full stroke"),
     (lambda s: s.update(pending={"x_air": -1.0}), "x_air = -1.0 m is outside"),
     (lambda s: s.update(refused={"p_command": 7}), None),  # taken as text
-    (lambda s: s.update(tolerance=1.0), "tolerance = 1.0 is outside"),
-    (lambda s: s.update(tolerance=math.nan), "tolerance = nan is outside"),
+    (lambda s: s.update(tolerance=1.0), "tolerance = 1.0 is outside [%g, %g]" % TOLERANCE_RANGE),
+    (lambda s: s.update(tolerance=math.nan), "tolerance = nan is outside [%g, %g]" % TOLERANCE_RANGE),
+    (lambda s: s.update(version=_STATE_VERSION - 1),
+     f"not a state of this FMU build (version {_STATE_VERSION - 1}, build 'source')"),
+    (lambda s: s.update(build="valve_fmu_0123"),
+     f"not a state of this FMU build (version {_STATE_VERSION}, build 'valve_fmu_0123')"),
     (lambda s: s.update(start_time=math.inf), "start_time = inf s is not finite"),
     (lambda s: s.update(error=3), "the state's 'error' is a int"),
     (lambda s: s.update(invalid="broken"), "broken"),
@@ -446,3 +471,269 @@ def test_a_model_that_cannot_be_loaded_refuses_everything(monkeypatch):
     broken.slave.exit_initialization_mode()
     assert broken.slave._model is None
     assert broken.slave.do_step(0.0, 1e-3) is False
+
+
+# --- what mutation testing showed unchecked (issue 17) -------------------------------------
+_REF = ValveParameters.reference()
+_INCONSISTENT = (f"D_stem = 0.2 m must be smaller than D_piston = {_REF.D_piston!r} m")
+
+
+def _before_initialization(unit):
+    unit.slave.setup_experiment(0.0, None, None)
+    unit.slave.enter_initialization_mode()
+
+
+def _read_nan(unit, name):
+    assert math.isnan(unit.get(name))
+
+
+def _refused_input_then_step(unit):
+    unit.initialize(p_command=P_OPEN)
+    unit.set(p_command=-1.0)  # fmi2Discard, not an error
+    assert unit.slave.do_step(0.0, 1e-3) is False
+
+
+#: A call the slave refuses with fmi2Error and the whole text of its refusal: it names the
+#: quantity, its value with its unit, and what is allowed or what it conflicts with.
+REFUSALS = [
+    ("parameter", lambda u: u.set(m=-1.0),
+     f"invalid parameter: m = -1.0 kg is outside the allowed range "
+     f"{SPECS['m'].range_text()} (it stays {_REF.m!r} kg)"),
+    ("calculated parameter", lambda u: (u.set(D_stem=0.2), _read_nan(u, "c_oil")),
+     f"c_oil cannot be computed: {_INCONSISTENT}"),
+    ("output", lambda u: (_before_initialization(u), u.set(D_stem=0.2), _read_nan(u, "x")),
+     f"x cannot be computed: {_INCONSISTENT}"),
+    ("parameter set", lambda u: (u.set(D_stem=0.2), u.initialize()),
+     f"invalid parameters: {_INCONSISTENT}"),
+    ("start time", lambda u: (u.slave.setup_experiment(math.inf, None, None),
+                              u.slave.enter_initialization_mode(),
+                              u.slave.exit_initialization_mode()),
+     "invalid parameters: start time = inf s is not finite"),
+    ("tolerance zero", lambda u: u.slave.setup_experiment(0.0, None, 0.0),
+     "fmi2SetupExperiment: tolerance = 0.0 is not a finite positive number (a relative "
+     "tolerance; the step control supports [%g, %g])" % TOLERANCE_RANGE),
+    ("step", lambda u: (u.initialize(p_command=P_OPEN),
+                        u.slave.do_step(0.0, -1e-3) is False or pytest.fail("stepped")),
+     "doStep from t = 0.0 s over -0.001 s refused: t_end = -0.001 s must be finite and not "
+     "before the current time 0.0 s"),
+    ("step after a refused input", _refused_input_then_step,
+     "doStep at t = 0.0 s refused: an input was refused and no valid value has been set "
+     "since (p_command = -1.0 Pa is outside the allowed range [0, 1e+09] Pa)"),
+    ("not a state", lambda u: u.slave._set_fmu_state([1, 2]),
+     "fmi2SetFMUstate: the state cannot be restored (not an FMU state (list)); the FMU kept "
+     "its previous state"),
+]
+
+
+@pytest.mark.parametrize("call, expected", [r[1:] for r in REFUSALS],
+                         ids=[r[0] for r in REFUSALS])
+def test_every_refusal_says_what_was_refused_and_why(unit, call, expected):
+    call(unit)
+    assert [text for status, _, text in unit.messages() if status == ERROR] == [expected]
+
+
+def test_the_first_error_is_latched_until_a_state_from_before_it_is_restored(unit):
+    """After fmi2Error the FMU steps no more (FMI 2.0: fmi2Error; without the front, the
+    only way a host learns of it): every doStep is refused naming the first error, also
+    in a state taken then, until a state from before it is restored."""
+    import json
+    unit.initialize(p_command=P_OPEN)
+    assert unit.slave.do_step(0.0, 1e-3) is True
+    good = unit.slave._get_fmu_state()
+    unit.set(m=5.0)  # a fixed parameter after initialization
+    [(_, _, first)] = unit.messages(ERROR)
+    unit.set(x=1.0)  # a second error does not replace the first
+    bad = json.loads(json.dumps(unit.slave._get_fmu_state()))
+    other = Slave()
+    other.slave._set_fmu_state(bad)
+    assert other.messages(ERROR) == []  # a state with an error restores, with its error
+    for slave in (unit, other):
+        slave.messages()
+        assert slave.slave.do_step(1e-3, 1e-3) is False
+        assert [text for _, _, text in slave.messages(ERROR)] == [
+            f"doStep at t = 0.001 s refused: {first}"]
+    unit.slave._set_fmu_state(good)
+    assert unit.slave.do_step(1e-3, 1e-3) is True and unit.messages(ERROR) == []
+
+
+@pytest.mark.parametrize("offset, taken", [(1e-9, True), (-1e-9, True), (1.5e-9, False),
+                                           (-1.5e-9, False)])
+def test_a_step_from_within_the_time_tolerance_is_taken_and_from_beyond_it_refused(
+        unit, offset, taken):
+    """At t = 0 the tolerance is 1e-9 s (relative to max(1 s, |t|)), its bound included."""
+    unit.initialize(p_command=P_OPEN)
+    assert unit.slave.do_step(offset, 1e-3) is taken
+
+
+def test_during_initialization_the_outputs_follow_the_parameters_and_inputs(unit):
+    """Outputs read during initialization are those of the present parameters and inputs,
+    each read after a change, and stay so until the first step."""
+    params = ValveParameters.reference().with_changes(D_piston=0.08, d_orifice=3e-3)
+    names = ("F_command", "p_command_applied", "c_oil", "x")
+
+    def expected(p_command):
+        out = ValveModel(params).readout(p_command, P_UP)
+        return tuple(params.c_oil if name == "c_oil" else out[name] for name in names)
+
+    _before_initialization(unit)
+    unit.set(D_piston=0.08, d_orifice=3e-3, p_command=P_OPEN)
+    assert unit.get(*names) == expected(P_OPEN)
+    unit.set(p_command=10e5)
+    assert unit.get(*names) == expected(10e5)
+    unit.slave.exit_initialization_mode()
+    assert unit.get(*names) == expected(10e5) and unit.messages(ERROR) == []
+
+
+def test_a_valid_value_after_a_refused_one_lets_the_steps_go_on_also_in_a_state(unit):
+    """A refused input holds the steps until a valid value is set; a state taken meanwhile
+    holds it too, with its reason."""
+    import json
+    unit.initialize(p_command=P_OPEN)
+    unit.set(p_command=math.inf)
+    [(status, _, reason)] = unit.messages()
+    assert status == DISCARD and reason.startswith("input refused: p_command = inf Pa is "
+                                                   "outside the allowed range")
+    state = json.loads(json.dumps(unit.slave._get_fmu_state()))
+    assert state["refused"] == {"p_command": "p_command = inf Pa is outside the allowed "
+                                             "range [0, 1e+09] Pa"}
+    waiting, stepping = Slave(), Slave()
+    for slave in (waiting, stepping):
+        slave.slave._set_fmu_state(state)
+        assert slave.messages(ERROR) == []
+    assert waiting.slave.do_step(0.0, 1e-3) is False
+    assert waiting.messages(ERROR)[0][2].endswith(
+        "no valid value has been set since (p_command = inf Pa is outside the allowed range "
+        "[0, 1e+09] Pa)")
+    for slave in (unit, stepping):
+        slave.set(p_command=P_OPEN)
+        assert slave.slave.do_step(0.0, 1e-3) is True and slave.messages(ERROR) == []
+
+
+@pytest.mark.parametrize("asked", [1e-30, 0.5])
+def test_a_host_tolerance_clamped_to_a_bound_carries_through_states(asked):
+    unit = Slave()
+    unit.initialize(tolerance=asked, p_command=P_OPEN)
+    used = unit.slave._model.tolerance
+    assert used == min(max(asked, TOLERANCE_RANGE[0]), TOLERANCE_RANGE[1])
+    other = Slave()
+    other.slave._set_fmu_state(unit.slave._get_fmu_state())
+    assert other.messages(ERROR) == [] and other.slave._model.tolerance == used
+
+
+def test_a_state_taken_at_instantiation_starts_the_run_again(unit):
+    """fmi2GetFMUstate is allowed from fmi2Instantiate on (FMI 2.0): restored, serialized
+    or not, that state starts the run again as a new instance would."""
+    first = unit.slave._get_fmu_state()
+    assert PoppetValve._fmu_state_from_bytes(PoppetValve._fmu_state_to_bytes(first)) == first
+    unit.initialize(p_command=P_OPEN)
+    for k in range(10):
+        unit.slave.do_step(k * 1e-3, 1e-3)
+    fresh = Slave()
+    for slave in (unit, fresh):
+        slave.slave._set_fmu_state(first)
+        assert slave.messages(ERROR) == []
+        slave.initialize(p_command=P_OPEN)
+        for k in range(10):
+            assert slave.slave.do_step(k * 1e-3, 1e-3) is True
+    assert unit.get("x", "v") == fresh.get("x", "v") and unit.get("x") > 0.0
+
+
+def test_a_value_set_at_the_seat_replaces_one_still_waiting(unit):
+    """A restored state may hold an inventory value still waiting while the poppet is
+    seated; a value set then takes effect at once and the waiting one is dropped."""
+    import json
+    state = _state(unit)
+    assert unit.slave.get_integer([unit.refs["phase"]]) == [0]
+    state["pending"] = {"x_air": 5e-3}
+    unit.slave._set_fmu_state(json.loads(json.dumps(state)))
+    unit.set(x_air=8e-3)
+    for k, command in enumerate([P_OPEN] * 200 + [1e5] * 200):
+        unit.set(p_command=command)
+        unit.slave.do_step(unit.slave._model.t, 1e-3)
+    assert unit.slave.get_integer([unit.refs["phase"]]) == [0] and unit.get("x_air") == 8e-3
+
+
+@pytest.mark.parametrize("change, expected", [
+    (lambda s: s.update(version="v" * 5000), "not a state of this FMU build (version 'vvv"),
+    (lambda s: s["parameters"].update(m="m" * 5000), "the state's parameters 'm' = 'mmm"),
+], ids=["version", "parameter"])
+def test_a_refusal_quotes_at_most_500_characters_of_a_state(unit, change, expected):
+    import json
+    state = json.loads(json.dumps(unit.slave._get_fmu_state()))
+    change(state)
+    with pytest.raises(ValueError) as caught:
+        _checked_fmu_state(state)
+    assert str(caught.value).startswith(expected) and len(str(caught.value)) <= 500
+
+
+@pytest.mark.parametrize("data, expected", [
+    (b"\xff" * 3000, "the serialized FMU state is not readable: UnicodeDecodeError("),
+    (b'{"invalid": "' + b"x" * 3000 + b'"}', "the serialized FMU state cannot be restored: x"),
+    (b"[1, 2]", "the serialized FMU state cannot be restored: not an FMU state (list)"),
+], ids=["not UTF-8", "invalid", "not a dict"])
+def test_a_serialized_state_that_cannot_be_restored_says_why_in_2000_characters(data,
+                                                                                 expected):
+    [(key, why)] = PoppetValve._fmu_state_from_bytes(data).items()
+    assert key == "invalid" and why.startswith(expected) and len(why) <= 2000
+
+
+def test_an_instance_made_for_the_front_is_offered_to_it_by_its_name():
+    name = front_channel.PREFIX + "offered"
+    slave = PoppetValve(instance_name=name)
+    assert front_channel.INSTANCES.pop(name) is slave and slave.front_messages == []
+
+
+def test_without_the_front_log_is_pythonfmus_log(capsys):
+    """Every argument reaches Fmi2Slave.log: the same queue, the same output."""
+    from pythonfmu import Fmi2Slave
+    from pythonfmu.enums import Fmi2Status
+    plain, reference = PoppetValve(instance_name="plain"), PoppetValve(instance_name="plain")
+    for args in [("hello",), ("a", Fmi2Status.warning), ("b", Fmi2Status.ok, EVENTS, True)]:
+        plain.log(*args)
+        ours = capsys.readouterr()
+        Fmi2Slave.log(reference, *args)
+        assert capsys.readouterr() == ours
+    assert [(m.msg, m.status, m.category) for m in plain.log_queue] == [
+        (m.msg, m.status, m.category) for m in reference.log_queue]
+
+
+def test_without_the_front_every_message_is_text():
+    """pythonfmu's binary encodes the text of every message in its queue, the front's
+    private rest announcement included."""
+    plain = PoppetValve(instance_name="plain")
+    refs = {var.name: vr for vr, var in plain.vars.items()}
+    plain.setup_experiment(0.0, None, None)
+    plain.set_real([refs["p_command"]], [1e5])
+    plain.enter_initialization_mode()
+    plain.exit_initialization_mode()
+    for k in range(3):
+        plain.do_step(k * 1e-3, 1e-3)
+    plain.set_real([refs["p_command"]], [math.nan])
+    plain.do_step(3e-3, 1e-3)
+    assert REST in {m.category for m in plain.log_queue}
+    assert all(isinstance(m.msg, str) for m in plain.log_queue)
+
+
+def test_a_model_that_cannot_be_imported_gives_instances_that_refuse_everything(monkeypatch):
+    """The slave module imported where valve_model cannot be (a broken FMU): it loads, and
+    each instance says why and refuses every call; it has no input values (NaN)."""
+    import importlib.util
+    import sys
+    import poppet_valve
+    monkeypatch.setitem(sys.modules, "valve_model", None)  # its import fails
+    spec = importlib.util.spec_from_file_location("poppet_valve", poppet_valve.__file__)
+    broken = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(broken)
+    name = front_channel.PREFIX + "broken"
+    slave = broken.PoppetValve(instance_name=name)
+    front_channel.INSTANCES.pop(name, None)
+    [(status, _, text)] = slave.front_messages
+    assert status == ERROR and text.startswith("the valve model cannot be loaded: ")
+    assert slave.vars == {} and math.isnan(slave.get_real([0])[0])
+    slave.setup_experiment(0.0, None, None)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    assert slave.do_step(0.0, 1e-3) is False
+    inputs = slave._get_fmu_state()["inputs"]
+    assert list(inputs) == ["p_command", "p_upstream"]
+    assert all(math.isnan(value) for value in inputs.values())
