@@ -13,14 +13,19 @@ Two parts, written together to ``docs/mutation-testing.md`` (from
    fast subset (``MUTATION_TESTS``) that reach the mutated function, fastest first, and
    stops at the first failure. The tests that run the FMU are left out (its bundled model
    is never mutated), and hypothesis does not shrink (tests/conftest.py). A survivor must
-   be killed by a test or explained in ``equivalent-mutants/`` with its reason: the script exits 1
-   while any is unexplained.
+   be killed by a test or explained in ``equivalent-mutants/`` with its reason: the script
+   exits 1 while any is unexplained, or explained as not equivalent (a reason that starts
+   "NOT equivalent": a test could kill it, none does yet).
 2. **Seeded bugs** (``SEEDED``): wrong physics written by hand, each applied to a copy of
    the repository (its FMU built from that copy), on which the properties and the
    derivation tests run: every property must fail on at least one.
 
-It runs in ``--work`` (default ``build/mutation``, not tracked). Not a test: it takes
-about an hour and a half on 2 cores (the document gives the time of its last run).
+It runs in ``--work`` (default ``build/mutation``, not tracked). Not a test: mutmut's
+part takes hours on 2 cores (the step loop's mutants run every test of the subset, and many
+of them never end until their time limit); the document gives the time of its last run and
+how far it got. A stopped ``mutmut run`` resumes where it stopped when started again in
+``--work/mutmut`` (``VALVE_MUTATION_RUN=1 PYTEST_TIMEOUT=40 python -m mutmut run``), and
+``--part collect`` then reads it.
 """
 
 import argparse
@@ -46,7 +51,8 @@ MUTATED = {"valve_model": ROOT / "fmu_src" / "valve_model",
 #: this process (about 30 s together; the FMU's tests are left out by tests/conftest.py).
 MUTATION_TESTS = ("test_model.py", "test_model_states.py", "test_parameters.py",
                   "test_derivations.py", "test_plant.py", "test_properties.py",
-                  "test_slave.py", "test_command.py", "test_command_edges.py")
+                  "test_slave.py", "test_command.py", "test_command_edges.py",
+                  "test_model_edges.py")
 #: String mutations change messages and names only: checked through the FMU elsewhere.
 DISABLED_MUTATIONS = ("string.wrap", "string.lower", "string.upper", "string.method.swap")
 
@@ -117,7 +123,9 @@ SEEDED = (
     Seeded("oil_pressure_unlimited", MOTION, "if d < 0 and damping < -self._cavitation:",
            "if False and damping < -self._cavitation:",
            "the oil pressure output without the cavitation limit"),
-    Seeded("last_step_not_cut", MOTION, "            if cut:\n                step = remaining\n", "",
+    Seeded("last_step_not_cut", MOTION,
+           "            if cut:\n                step = remaining\n            elif step < shortest:",
+           "            if step < shortest:",
            "the last step of an interval not shortened to end on it"),
     Seeded("no_error_estimate", INTEGRATOR, "return x1, v1, k5v, (w4 * k4x + w5 * k5x) * h, (w4 * k4v + w5 * k5v) * h",
            "return x1, v1, k5v, 0.0, 0.0", "the step control without its error estimate"),
@@ -182,7 +190,7 @@ def stage_tests(work):
     (work / "pyproject.toml").write_text(PYPROJECT.format(tests=tests, disabled=disabled))
 
 
-def rerun_mutmut(work, jobs):
+def rerun_mutmut(work, jobs, statuses=None):
     """The mutants that ``work``'s mutmut run left (survived, or reached by no test) and that
     are not explained as equivalent, each run again against the tests as they are now:
     (results with theirs replaced by "killed"/"survived" or "timeout", seconds).
@@ -200,7 +208,7 @@ def rerun_mutmut(work, jobs):
             if mine.read_bytes() != path.read_bytes():
                 raise SystemExit(f"{path} changed since it was staged: run --part mutmut")
     explained = equivalent()  # survivors explained as equivalent would only survive again
-    statuses = results(work)
+    statuses = dict(statuses or results(work))  # those of the last (re)run
     names = [m for m, status in statuses.items() if status in ("survived", "no tests")
              and diff_of(work, m)[:3] not in explained]
     copy = work.parent / "rerun"
@@ -217,12 +225,18 @@ def rerun_mutmut(work, jobs):
     env = dict(os.environ, VALVE_MUTATION_RUN="1", PYTEST_TIMEOUT=str(MUTANT_TEST_TIMEOUT))
     env.pop("CI", None)
 
+    changed = [name for name in order
+               if staged.get(name) != (ROOT / "tests" / name).read_bytes()]
+
     def one(mutant):
-        proc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p",
-                               "no:cacheprovider", "-p", "no:randomly",
-                               *[f"tests/{name}" for name in order]], cwd=copy,
-                              env=dict(env, MUTANT_UNDER_TEST=mutant), capture_output=True,
-                              text=True)
+        for files in (changed, order):  # the files written since the run alone first: cheap
+            proc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p",
+                                   "no:cacheprovider", "-p", "no:randomly",
+                                   *[f"tests/{name}" for name in files]], cwd=copy,
+                                  env=dict(env, MUTANT_UNDER_TEST=mutant),
+                                  capture_output=True, text=True)
+            if proc.returncode != 0:
+                break
         return mutant, {0: "survived", 1: "killed"}.get(proc.returncode,
                                                          f"error ({proc.returncode})")
 
@@ -315,28 +329,29 @@ def summary(statuses):
 
 # --- part 2: seeded bugs -----------------------------------------------------------------------
 def run_seeded(work, jobs):
-    """Each seeded bug on a copy of the repository: {bug: {test: passed?}}, seconds. A bug's
-    outcome is kept in its copy (``outcome.json``) and reused while the bug, the tests and
-    the source are the same (``_seeded_key``)."""
+    """Each seeded bug on a copy of the repository: ({bug: {test: passed?}}, seconds, the
+    bugs whose outcome was reused). A bug's outcome is kept in its copy (``outcome.json``)
+    and reused while the bug, the tests and the source are the same (``_seeded_key``)."""
     started = time.perf_counter()
 
     def one(bug):
         copy = work / "seeded" / bug.name
         kept, key = copy / "outcome.json", _seeded_key(bug)
         if kept.is_file() and json.loads(kept.read_text())["key"] == key:
-            return bug.name, json.loads(kept.read_text())["outcome"]
+            return bug.name, json.loads(kept.read_text())["outcome"], True
         found = _seeded_outcome(bug, copy)
         kept.write_text(json.dumps({"key": key, "outcome": found}, indent=1))
-        return bug.name, found
+        return bug.name, found, False
 
-    outcome = {}
+    outcome, reused = {}, []
     from concurrent.futures import ThreadPoolExecutor
     with ThreadPoolExecutor(max_workers=jobs) as pool:  # bugs at once
-        for name, found in pool.map(one, SEEDED):
+        for name, found, kept in pool.map(one, SEEDED):
             outcome[name] = found
+            reused += [name] if kept else []
             print(f"  {name}: {sum(not ok for ok in found.values())} of {len(found)} tests "
                   f"fail", flush=True)
-    return outcome, time.perf_counter() - started
+    return outcome, time.perf_counter() - started, reused
 
 
 def _seeded_key(bug):
@@ -413,12 +428,18 @@ def properties(seeded):
                       if outcome.get(test) is False]} for test in tests]
 
 
+def is_open(survivor):
+    """A survivor explained as not equivalent: a test could kill it, none does yet."""
+    return (survivor["reason"] or "").startswith("NOT equivalent")
+
+
 def write(data):
     import jinja2
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATE.parent)),
                              keep_trailing_newline=True, trim_blocks=True, lstrip_blocks=True)
+    open_ = [s for s in data["mutmut"]["survivors"] if is_open(s)]
     text = env.get_template(TEMPLATE.name).render(properties=properties(data["seeded"]),
-                                                  **data)
+                                                  open=open_, **data)
     DOC.write_text(text, encoding="utf-8")
 
 
@@ -426,29 +447,37 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--jobs", type=int, default=2,
                         help="mutants (or seeded bugs) tested at once (default %(default)s)")
-    parser.add_argument("--part", choices=("mutmut", "rerun", "collect", "seeded", "both"),
+    parser.add_argument("--part", choices=("mutmut", "rerun", "collect", "seeded", "both",
+                                           "document"),
                         default="both",
                         help="which part to run (rerun: the mutants the last mutmut run did "
                              "not kill, with the tests as they are now; collect: only read "
                              "the results of a mutmut run in --work, e.g. one resumed by "
-                             "hand); the other is kept from the last run's data in --work "
-                             "(default %(default)s)")
+                             "hand; document: only the document, from the last runs' data "
+                             "and the explanations as they are now); the other is kept from "
+                             "the last run's data in --work (default %(default)s)")
     parser.add_argument("--seconds", type=float, default=None,
                         help="with --part collect: the wall time of that mutmut run")
+    parser.add_argument("--note", default=None,
+                        help="with --part collect: how that run went, for the document")
     parser.add_argument("--work", type=Path, default=ROOT / "build" / "mutation",
                         help="working folder, not tracked (default build/mutation)")
     args = parser.parse_args(argv)
+    args.work = args.work.resolve()  # the tests run in copies, with their own cwd
     args.work.mkdir(parents=True, exist_ok=True)
     data_file = args.work / "data.json"
     data = json.loads(data_file.read_text()) if data_file.is_file() else {}
+    mine = {}
     if args.part in ("mutmut", "rerun", "collect", "both"):
         first = data.get("mutmut", {}).get("seconds")
         if args.part == "rerun":
-            statuses, rerun = rerun_mutmut(args.work / "mutmut", args.jobs)
+            statuses, rerun = rerun_mutmut(args.work / "mutmut", args.jobs,
+                                           data.get("mutmut", {}).get("statuses"))
         elif args.part == "collect":  # a run made by hand (resumed: `mutmut run` in --work)
             statuses, rerun = results(args.work / "mutmut"), data.get("mutmut", {}).get(
                 "rerun_seconds")
             first = args.seconds if args.seconds is not None else first
+            mine["note"] = args.note
         else:
             (statuses, first), rerun = run_mutmut(args.work / "mutmut", args.jobs), None
         survivors, explained = [], equivalent()
@@ -461,25 +490,38 @@ def main(argv=None):
                               "removed": removed, "added": added, "diff": body,
                               "reason": reason})
         by_file, total = summary(statuses)
-        data["mutmut"] = {"by_file": by_file, "total": total, "survivors": survivors,
+        mine["mutmut"] = {"by_file": by_file, "total": total, "survivors": survivors,
+                          "statuses": statuses,
                           "seconds": first, "rerun_seconds": rerun, "jobs": args.jobs,
                           "tests": list(MUTATION_TESTS), "test_timeout": MUTANT_TEST_TIMEOUT,
-                          "disabled": list(DISABLED_MUTATIONS)}
+                          "disabled": list(DISABLED_MUTATIONS),
+                          "note": mine.pop("note", data.get("mutmut", {}).get("note"))}
     if args.part in ("seeded", "both"):
-        outcome, seconds = run_seeded(args.work, args.jobs)
-        data["seeded"] = {"bugs": [dict(name=b.name, path=b.path, what=b.what, old=b.old,
+        outcome, seconds, reused = run_seeded(args.work, args.jobs)
+        mine["seeded"] = {"bugs": [dict(name=b.name, path=b.path, what=b.what, old=b.old,
                                         new=b.new) for b in SEEDED],
-                          "outcome": outcome, "seconds": seconds,
+                          "outcome": outcome, "seconds": seconds, "reused": reused,
                           "timeout": SEEDED_TIMEOUT}
+    # the parts this run did not compute as they are in the file now (another run of this
+    # script may have written them meanwhile); the survivors' reasons as explained now
+    data = json.loads(data_file.read_text()) if data_file.is_file() else {}
+    data.update(mine)
+    explained = equivalent()
+    for survivor in data.get("mutmut", {}).get("survivors", []):
+        survivor["reason"] = explained.get((survivor["function"], survivor["removed"],
+                                            survivor["added"]))
     data_file.write_text(json.dumps(data, indent=1))
     if "mutmut" in data and "seeded" in data:
         write(data)
         print(f"wrote {DOC.relative_to(ROOT)}")
-    unexplained = [s for s in data.get("mutmut", {}).get("survivors", []) if not s["reason"]]
+    survivors = data.get("mutmut", {}).get("survivors", [])
+    unexplained = [s for s in survivors if not s["reason"]]
+    open_ = [s for s in survivors if is_open(s)]
+    if open_:
+        print(f"{len(open_)} survivors are not equivalent and not killed (see their reasons)")
     if unexplained:
         print(f"{len(unexplained)} survivors are neither killed nor explained")
-        return 1
-    return 0
+    return 1 if unexplained or open_ else 0
 
 
 if __name__ == "__main__":
