@@ -229,8 +229,9 @@ class PoppetValve(FrontChannel, Fmi2Slave):
 
         def setter(value):
             present = self._params[name]
-            if _as_float(value) == present:
-                return  # its present value: changes nothing, before or after initialization
+            if _as_float(value) == present:  # changes nothing, before or after initialization,
+                self._pending.pop(name, None)  # but withdraws a value still waiting (the
+                return                         # host's last value is the one that counts)
             if self._model is not None and not spec.tunable:
                 self._refuse(f"{name} is a fixed parameter: it can be set only before "
                              f"fmi2ExitInitializationMode ({value!r} refused, it stays "

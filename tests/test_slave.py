@@ -152,6 +152,23 @@ def test_liquid_set_while_open_waits_for_the_seat(unit):
     assert runs[0] == runs[1]  # the restored state runs as the one it came from
 
 
+def test_the_present_value_set_again_withdraws_one_still_waiting(unit):
+    """While open, x_air = 5 mm waits for the seat; set back to its present 15 mm, that is the
+    host's last word: at the seat x_air stays 15 mm (it became 5 mm before)."""
+    unit.initialize(p_command=P_OPEN)
+    for k in range(5):
+        assert unit.slave.do_step(k * 1e-3, 1e-3) is True
+    unit.set(x_air=5e-3)
+    assert unit.slave._pending == {"x_air": 5e-3}
+    unit.set(x_air=15e-3)
+    assert unit.slave._pending == {} and unit.get("x_air") == 15e-3
+    unit.set(p_command=1e5)
+    while unit.slave.get_integer([unit.refs["phase"]]) != [0]:
+        assert unit.slave.do_step(unit.slave._model.t, 1e-3) is True
+    assert unit.get("x_air") == 15e-3
+    assert not [text for _, _, text in unit.messages() if "takes effect (x_air" in text]
+
+
 def test_a_state_restored_goes_on_as_the_run_it_came_from(unit):
     unit.initialize(p_command=P_OPEN)
     for k in range(20):
