@@ -22,6 +22,15 @@ from pythonfmu.enums import Fmi2Status
 PREFIX = "poppet-valve-front/"
 #: Instances made for the front, by name, until it takes them (valve_front.c: bind_slave).
 INSTANCES = {}
+#: The log categories of the messages by status, the same in every FMU of this project.
+STATUS_LOG_CATEGORIES = {
+    "logStatusWarning": "Messages with status fmi2Warning",
+    "logStatusDiscard": "Refused input values (status fmi2Discard)",
+    "logStatusError": "Refused values and calls (status fmi2Error)",
+    "logStatusFatal": "Messages with status fmi2Fatal",
+}
+#: Relative tolerance on a doStep's start time against the FMU's time.
+TIME_TOLERANCE = 1e-9
 
 
 class FrontChannel:

@@ -24,9 +24,9 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
 if __package__:  # the slave's side of the native front's contract (its messages)
-    from .front_channel import FrontChannel
+    from .front_channel import STATUS_LOG_CATEGORIES, TIME_TOLERANCE, FrontChannel
 else:
-    from front_channel import FrontChannel
+    from front_channel import STATUS_LOG_CATEGORIES, TIME_TOLERANCE, FrontChannel
 
 try:  # never raise while pythonfmu's binary loads this module: that crashes the host
     if __package__:
@@ -39,8 +39,6 @@ except Exception as _exc:
     _LOAD_ERROR = f"the tank model cannot be loaded: {_exc!r}"
     SPECS, INPUT_SPECS, OUTPUT_SPECS, _DEFAULTS = {}, {}, {}, {}
 
-#: Relative tolerance on a doStep's start time against the FMU's time (as the valve's).
-TIME_TOLERANCE = 1e-9
 
 
 class FeedTank(FrontChannel, Fmi2Slave):
@@ -50,10 +48,7 @@ class FeedTank(FrontChannel, Fmi2Slave):
     description = ("Gas tank of fixed volume (ideal gas, adiabatic) emptying through an "
                    "effective flow area: the feed system's nitrogen tank")
     log_categories = {
-        "logStatusWarning": "Messages with status fmi2Warning",
-        "logStatusDiscard": "Refused input values (status fmi2Discard)",
-        "logStatusError": "Refused values and calls (status fmi2Error)",
-        "logStatusFatal": "Messages with status fmi2Fatal",
+        **STATUS_LOG_CATEGORIES,
     }
 
     def __init__(self, **kwargs):

@@ -80,9 +80,9 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Intege
 from pythonfmu.enums import Fmi2Status
 
 if __package__:  # the slave's side of the native front's contract (its messages)
-    from .front_channel import FrontChannel
+    from .front_channel import STATUS_LOG_CATEGORIES, TIME_TOLERANCE, FrontChannel
 else:
-    from front_channel import FrontChannel
+    from front_channel import STATUS_LOG_CATEGORIES, TIME_TOLERANCE, FrontChannel
 
 try:  # never raise while pythonfmu's binary loads this module: that crashes the host
     if __package__:  # inside the FMU: the model bundled beside this module
@@ -117,8 +117,6 @@ EVENTS = "logEvents"
 #: time, and setting a variable to the value it has changes nothing.
 REST = "valveFrontRest"
 _STATE_VERSION = 4
-#: Relative tolerance on a doStep's start time against the FMU's time.
-TIME_TOLERANCE = 1e-9
 
 
 class PoppetValve(FrontChannel, Fmi2Slave):
@@ -130,10 +128,7 @@ class PoppetValve(FrontChannel, Fmi2Slave):
     log_categories = {
         EVENTS: "Events of the valve with their times: leaving the seat, oil reaching the "
                 "orifice, full stroke, seating, stops (status OK)",
-        "logStatusWarning": "Messages with status fmi2Warning",
-        "logStatusDiscard": "Refused input values (status fmi2Discard)",
-        "logStatusError": "Refused values and calls (status fmi2Error)",
-        "logStatusFatal": "Messages with status fmi2Fatal",
+        **STATUS_LOG_CATEGORIES,
     }
 
     def __init__(self, **kwargs):
