@@ -190,7 +190,7 @@ def stage_tests(work):
     (work / "pyproject.toml").write_text(PYPROJECT.format(tests=tests, disabled=disabled))
 
 
-def rerun_mutmut(work, jobs, statuses=None):
+def rerun_mutmut(work, jobs, statuses=None, tests=None):
     """The mutants that ``work``'s mutmut run left (survived, or reached by no test) and that
     are not explained as equivalent, each run again against the tests as they are now:
     (results with theirs replaced by "killed"/"survived" or "timeout", seconds).
@@ -200,17 +200,15 @@ def rerun_mutmut(work, jobs, statuses=None):
     cost the whole run again. mutmut's own mechanism instead, in a copy of its mutants
     (``rerun/``): MUTANT_UNDER_TEST selects one, the subset runs up to its first failure,
     the files written since the run first (``--ff`` order is not kept across copies)."""
-    for name, source in MUTATED.items():  # the staged code is the code
-        staged = work / "src" / name
-        files = [source] if source.is_file() else sorted(source.glob("*.py"))
-        for path in files:
-            mine = staged if source.is_file() else staged / path.name
-            if mine.read_bytes() != path.read_bytes():
-                raise SystemExit(f"{path} changed since it was staged: run --part mutmut")
     explained = equivalent()  # survivors explained as equivalent would only survive again
     statuses = dict(statuses or results(work))  # those of the last (re)run
     names = [m for m, status in statuses.items() if status in ("survived", "no tests")
              and diff_of(work, m)[:3] not in explained]
+    modules = {re.split(r"\.x(?:ǁ|_)", m)[0] for m in names}
+    for module in modules:  # the code of the mutants to run is the code staged
+        path = ROOT / "fmu_src" / (module.replace(".", "/") + ".py")
+        if (work / "src" / path.relative_to(ROOT / "fmu_src")).read_bytes() != path.read_bytes():
+            raise SystemExit(f"{path} changed since it was staged: run --part mutmut")
     copy = work.parent / "rerun"
     if copy.exists():
         shutil.rmtree(copy)
@@ -220,7 +218,7 @@ def rerun_mutmut(work, jobs, statuses=None):
     for name in ("conftest.py",) + MUTATION_TESTS:
         shutil.copy2(ROOT / "tests" / name, copy / "tests" / name)
     staged = {path.name: path.read_bytes() for path in (work / "tests").glob("*.py")}
-    order = sorted(MUTATION_TESTS, key=lambda name: staged.get(name) == (
+    order = sorted(tests or MUTATION_TESTS, key=lambda name: staged.get(name) == (
         ROOT / "tests" / name).read_bytes())  # new and edited files first
     env = dict(os.environ, VALVE_MUTATION_RUN="1", PYTEST_TIMEOUT=str(MUTANT_TEST_TIMEOUT))
     env.pop("CI", None)
@@ -240,6 +238,15 @@ def rerun_mutmut(work, jobs, statuses=None):
         return mutant, {0: "survived", 1: "killed"}.get(proc.returncode,
                                                          f"error ({proc.returncode})")
 
+    # the tests must pass on the staged code without a mutant (code changed elsewhere since
+    # it was staged, e.g. a fix a test now checks, would otherwise kill every mutant)
+    clean = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                            *[f"tests/{name}" for name in order]], cwd=copy, env=env,
+                           capture_output=True, text=True)
+    if clean.returncode != 0:
+        raise SystemExit("the tests fail on the staged code without a mutant: run --part "
+                         "mutmut, or rerun with --tests that do not depend on what changed\n"
+                         + clean.stdout[-2000:])
     started = time.perf_counter()
     from concurrent.futures import ThreadPoolExecutor
     with ThreadPoolExecutor(max_workers=jobs) as pool:
@@ -458,6 +465,10 @@ def main(argv=None):
                              "the last run's data in --work (default %(default)s)")
     parser.add_argument("--seconds", type=float, default=None,
                         help="with --part collect: the wall time of that mutmut run")
+    parser.add_argument("--tests", nargs="+", default=None, metavar="FILE",
+                        help="with --part rerun: only these of the subset's files (names in "
+                             "tests/), e.g. when code outside the mutants changed since the "
+                             "run; they must pass on the staged code")
     parser.add_argument("--note", default=None,
                         help="with --part collect: how that run went, for the document")
     parser.add_argument("--work", type=Path, default=ROOT / "build" / "mutation",
@@ -472,10 +483,14 @@ def main(argv=None):
         first = data.get("mutmut", {}).get("seconds")
         if args.part == "rerun":
             statuses, rerun = rerun_mutmut(args.work / "mutmut", args.jobs,
-                                           data.get("mutmut", {}).get("statuses"))
+                                           data.get("mutmut", {}).get("statuses"), args.tests)
+            rerun += data.get("mutmut", {}).get("rerun_seconds") or 0.0  # all reruns
         elif args.part == "collect":  # a run made by hand (resumed: `mutmut run` in --work)
             statuses, rerun = results(args.work / "mutmut"), data.get("mutmut", {}).get(
                 "rerun_seconds")
+            for mutant, status in data.get("mutmut", {}).get("statuses", {}).items():
+                if status in ("killed", "timeout"):  # a kill an earlier rerun found stands
+                    statuses[mutant] = status
             first = args.seconds if args.seconds is not None else first
             mine["note"] = args.note
         else:

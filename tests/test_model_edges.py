@@ -55,3 +55,38 @@ def test_the_shortcut_ends_on_the_interval_only_within_the_loops_sliver(monkeypa
     # the intervals are what they mean to be: the sliver's edge is not lost to rounding
     assert min(b for b in beyond if b > 1.0) > 1.005
     assert max(b for b in beyond if b < 1.0) < 0.995
+
+
+def test_a_command_given_as_a_function_of_time_moves_the_valve_as_the_same_command_held():
+    """``_acceleration``'s variants compute the same expression in the same order: a
+    constant command given as a function of time (the drive variant, as the FMU runs the
+    reference history) opens the valve to the bit as the same command held does."""
+    params = ValveParameters.reference()
+    held, driven = ValveModel(params), ValveModel(params)
+    for k in range(400):  # 0.4 s: crack, air phase, the oil, the collar
+        t = (k + 1) * 1e-3
+        held.advance(t, P_OPEN, P_UP)
+        driven.advance(t, lambda _t: P_OPEN, P_UP)
+        assert (driven.x, driven.v) == (held.x, held.v), t
+    assert held.x == params.x_stroke and held.openings == 1
+
+
+@pytest.mark.parametrize("x, x1, speed, speed1", [(0.01, 0.02, 0.0, 0.0), (0.02, 0.01, 0.0, 0.0),
+                                                  (0.0, 0.0, 2.0, 1.0), (0.0, 0.0, 1.0, 2.0)])
+def test_the_error_allowed_is_the_tolerance_of_the_larger_end(x, x1, speed, speed1):
+    """``_error`` (the step control's measure): an error of exactly tol max(x, x1) in x, or
+    tol max(|v|, |v1|) in v, is 1.0, whichever end is the larger; below the floors (1 mm,
+    1 cm/s) the floor is the scale; NaN for a blown-up step."""
+    from valve_model.motion import _error
+    tol, x_floor, v_floor = 1e-4, 1e-3, 1e-2
+    err_x, err_v = tol * max(x, x1, x_floor), tol * max(speed, speed1, v_floor)
+    assert _error(x, x1, speed, speed1, err_x, 0.0, tol, x_floor, v_floor) == pytest.approx(
+        1.0, rel=1e-12) or max(x, x1) < x_floor
+    assert _error(x, x1, speed, speed1, 0.0, err_v, tol, x_floor, v_floor) == pytest.approx(
+        1.0, rel=1e-12)
+    assert _error(x, x1, speed, speed1, -err_x, -err_v / 2, tol, x_floor, v_floor) == (
+        pytest.approx(1.0, rel=1e-12))
+    # a blown-up step: its velocity estimate is NaN (the position's comes from the same
+    # stages, so it is NaN only with it)
+    assert math.isnan(_error(x, x1, speed, speed1, 0.0, math.nan, tol, x_floor, v_floor))
+    assert math.isnan(_error(x, x1, speed, speed1, math.nan, math.nan, tol, x_floor, v_floor))
