@@ -190,7 +190,7 @@ def stage_tests(work):
     (work / "pyproject.toml").write_text(PYPROJECT.format(tests=tests, disabled=disabled))
 
 
-def rerun_mutmut(work, jobs, statuses=None, tests=None):
+def rerun_survivors(work, jobs, statuses=None, tests=None):
     """The mutants that ``work``'s mutmut run left (survived, or reached by no test) and that
     are not explained as equivalent, each run again against the tests as they are now:
     (results with theirs replaced by "killed"/"survived" or "timeout", seconds).
@@ -220,8 +220,7 @@ def rerun_mutmut(work, jobs, statuses=None, tests=None):
     staged = {path.name: path.read_bytes() for path in (work / "tests").glob("*.py")}
     order = sorted(tests or MUTATION_TESTS, key=lambda name: staged.get(name) == (
         ROOT / "tests" / name).read_bytes())  # new and edited files first
-    env = dict(os.environ, VALVE_MUTATION_RUN="1", PYTEST_TIMEOUT=str(MUTANT_TEST_TIMEOUT))
-    env.pop("CI", None)
+    env = mutant_env()
 
     changed = [name for name in order
                if staged.get(name) != (ROOT / "tests" / name).read_bytes()]
@@ -264,9 +263,16 @@ def rerun_mutmut(work, jobs, statuses=None, tests=None):
 MUTANT_TEST_TIMEOUT = 40
 
 
-def _mutmut(work, *args, **kwargs):
+def mutant_env():
+    """The environment of a mutant's tests: mutation mode (tests/conftest.py), the per-test
+    time limit, and not CI (whose rule that a skip fails does not apply to a subset)."""
     env = dict(os.environ, VALVE_MUTATION_RUN="1", PYTEST_TIMEOUT=str(MUTANT_TEST_TIMEOUT))
     env.pop("CI", None)
+    return env
+
+
+def _mutmut(work, *args, **kwargs):
+    env = mutant_env()
     return subprocess.run([sys.executable, "-m", "mutmut", *args], cwd=work, env=env,
                           text=True, **kwargs)
 
@@ -482,7 +488,7 @@ def main(argv=None):
     if args.part in ("mutmut", "rerun", "collect", "both"):
         first = data.get("mutmut", {}).get("seconds")
         if args.part == "rerun":
-            statuses, rerun = rerun_mutmut(args.work / "mutmut", args.jobs,
+            statuses, rerun = rerun_survivors(args.work / "mutmut", args.jobs,
                                            data.get("mutmut", {}).get("statuses"), args.tests)
             rerun += data.get("mutmut", {}).get("rerun_seconds") or 0.0  # all reruns
         elif args.part == "collect":  # a run made by hand (resumed: `mutmut run` in --work)
