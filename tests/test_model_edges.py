@@ -81,7 +81,7 @@ def test_the_error_allowed_is_the_tolerance_of_the_larger_end(x, x1, speed, spee
     tol, x_floor, v_floor = 1e-4, 1e-3, 1e-2
     err_x, err_v = tol * max(x, x1, x_floor), tol * max(speed, speed1, v_floor)
     assert _error(x, x1, speed, speed1, err_x, 0.0, tol, x_floor, v_floor) == pytest.approx(
-        1.0, rel=1e-12) or max(x, x1) < x_floor
+        1.0, rel=1e-12)
     assert _error(x, x1, speed, speed1, 0.0, err_v, tol, x_floor, v_floor) == pytest.approx(
         1.0, rel=1e-12)
     assert _error(x, x1, speed, speed1, -err_x, -err_v / 2, tol, x_floor, v_floor) == (
