@@ -1,0 +1,172 @@
+"""The model exactly on the edges of its own case distinctions, where floats can land on
+them: a net force equal to the friction (Eq. (12)'s crack condition is strict: the poppet
+leaves a stop only when the net force exceeds f), and a liquid whose Eq. (8) coefficient is
+a round number (the motion is continuous in c; no value of c is special). Fast: no FMU."""
+
+import math
+
+import pytest
+
+from valve_model import ValveModel, ValveParameters
+
+P_AMB = 1.0e5        # Pa absolute
+P_UP = 5.0e5         # Pa absolute
+P_OPEN = 30.0e5      # Pa absolute, well above the 18.32 bar gauge crack
+
+
+def test_a_net_force_equal_to_the_friction_does_not_lift_the_poppet_off_the_seat():
+    """Seated under a command whose driving force (Eq. (12), the preload and the weight
+    included) is exactly f: it stays seated; the next float of force above f lifts it."""
+    reference = ValveParameters.reference()
+    p_command = P_AMB + 25.0e5
+    force = ValveModel(reference).driving_force(p_command, P_UP)
+    assert 0.0 < force < 1e6  # a friction the parameters allow
+    at_friction = ValveModel(reference.with_changes(f=force))
+    at_friction.advance(0.05, p_command, P_UP)
+    assert (at_friction.x, at_friction.v, at_friction.openings) == (0.0, 0.0, 0)
+    assert "left_seat" not in at_friction.counts
+
+    below = ValveModel(reference.with_changes(f=math.nextafter(force, 0.0)))
+    below.advance(0.05, p_command, P_UP)
+    assert below.openings == 1 and below.x > 0.0
+
+
+def test_a_net_force_equal_to_the_friction_does_not_pull_the_poppet_off_the_collar():
+    """At rest at the collar under a command whose net force at full stroke (driving force
+    minus k x_stroke) is exactly -f: it stays there; with f one float smaller it closes."""
+    reference = ValveParameters.reference().with_changes(x_air=1.0)  # no oil: quick
+    opened = ValveModel(reference)
+    opened.advance(0.1, P_OPEN, P_UP)
+    assert opened.x == reference.x_stroke and opened.v == 0.0
+    p_command = P_AMB + 12.0e5
+    net = opened.driving_force(p_command, P_UP) - reference.k * reference.x_stroke
+    assert -1e6 < net < 0.0
+    for f, stays in ((-net, True), (math.nextafter(-net, 0.0), False)):
+        model = ValveModel(reference)
+        model.advance(0.1, P_OPEN, P_UP)
+        model.retune(reference.with_changes(f=f))
+        model.advance(0.15, p_command, P_UP)
+        if stays:
+            assert (model.x, model.v) == (reference.x_stroke, 0.0)
+            assert "left_full_stroke" not in model.counts
+            assert model.counts.get("full_stroke") == 1 and model.openings == 1
+        else:
+            assert model.x < reference.x_stroke
+
+
+def _density_for_damping(params, c):
+    """A density whose Eq. (8) coefficient is ``c`` to the bit (c is linear in rho)."""
+    rho = c / params.damping(1.0)
+    for _ in range(64):
+        got = params.damping(rho)
+        if got == c:
+            return rho
+        rho = math.nextafter(rho, math.inf if got < c else 0.0)
+    raise AssertionError(f"no density gives c = {c!r} exactly")
+
+
+@pytest.mark.parametrize("c", [1.0, 2.0, 0.5])
+def test_the_motion_is_continuous_in_the_damping_coefficient_at_round_values(c):
+    """A fully filled chamber opening through a liquid whose c is exactly ``c`` N s2/m2:
+    its arrival at the collar and its state on the way agree with the liquids one float
+    of density either side (a special case of one value of c would jump)."""
+    base = ValveParameters.reference().with_changes(x_air=0.0)
+    rho = _density_for_damping(base, c)
+    runs = []
+    for density in (math.nextafter(rho, 0.0), rho, math.nextafter(rho, math.inf)):
+        params = base.with_changes(rho_oil=density)
+        model = ValveModel(params)
+        model.advance(0.005, P_OPEN, P_UP)  # on the way: about a third of the stroke
+        on_the_way = (model.x, model.v)
+        model.advance(0.02, P_OPEN, P_UP)
+        runs.append((on_the_way, model.event_time("full_stroke")))
+    assert base.with_changes(rho_oil=rho).c_oil == c
+    (x, v), t_full = runs[1]
+    assert 0.0 < x < base.x_stroke and v > 1.0  # in motion, damped: c v^2 ~ 13 N here
+    for (x_other, v_other), t_other in (runs[0], runs[2]):
+        assert x_other == pytest.approx(x, rel=1e-9)
+        assert v_other == pytest.approx(v, rel=1e-9)
+        assert t_other == pytest.approx(t_full, rel=1e-9)
+
+
+def test_a_poppet_stopping_under_a_balanced_force_comes_to_rest_where_it_is():
+    """No spring (omega = 0), in the liquid, at the instant its motion ends (moving, v = 0)
+    with a net force of exactly zero (the command's force equals the friction): no speed
+    and no force give no stable step to judge (0 / 0), and the poppet stays where it is."""
+    params = ValveParameters.reference().with_changes(x_air=0.0, k=0.0, x_c=0.0)
+    opening = ValveModel(params)
+    opening.advance(0.01, P_OPEN, P_UP)
+    state = opening.get_state()
+    assert state["direction"] == 1 and 0.0 < state["x"] < params.x_stroke
+    p_command = P_AMB + 14.0e5  # a driving force of about 770 N
+    balanced = params.with_changes(f=opening.driving_force(p_command, P_UP))
+    model = ValveModel(balanced)
+    model.set_state(dict(state, v=0.0))
+    model.advance(0.02, p_command, P_UP)
+    assert (model.t, model.x, model.v, model.direction) == (0.02, state["x"], 0.0, 0)
+    assert model.counts == opening.counts  # a start that never got going: no event
+
+
+def test_a_run_split_at_the_instant_the_oil_stops_the_poppet_keeps_its_events():
+    """A call that ends exactly where the oil reaches the orifice (the velocity reset: at
+    rest mid-stroke at the call's end) and the call after it give the events of the run in
+    one call: the poppet going on from rest there is the same opening, no new start."""
+    whole = ValveModel()
+    whole.advance(0.7, P_OPEN, P_UP)
+    t_oil = whole.event_time("oil_reached")
+    split = ValveModel()
+    split.advance(t_oil, P_OPEN, P_UP)
+    assert (split.t, split.event_time("oil_reached"), split.v) == (t_oil, t_oil, 0.0)
+    split.advance(0.7, P_OPEN, P_UP)
+    assert split.counts == whole.counts == {"left_seat": 1, "oil_reached": 1,
+                                            "full_stroke": 1}
+    assert [name for _, name, _ in split.events] == [name for _, name, _ in whole.events]
+
+
+def _situated(t0, situation):
+    """A model at t0 + 0.01 s (t0 with no call yet) and the command its next call holds:
+    at rest under the same pressures as its last call, moving, or before its first call."""
+    model = ValveModel(t0=t0)
+    if situation == "first call":
+        return model, P_AMB
+    p_command = P_AMB if situation == "resting" else P_OPEN
+    model.advance(t0 + 0.005, p_command, P_UP)
+    model.advance(t0 + 0.01, p_command, P_UP)  # the same pressures again
+    return model, p_command
+
+
+@pytest.mark.parametrize("t0", [0.5, 2.0])
+@pytest.mark.parametrize("situation", ["resting", "moving", "first call"])
+def test_the_end_of_an_interval_within_the_time_rounding_or_beyond_it(situation, t0):
+    """``advance``'s t_end: the current time, or up to 1e-12 max(1, |t|) s before it (a
+    host's rounding), is accepted and moves nothing but the time; further before, infinite
+    or NaN is refused with the value and the current time, the state as it was; wherever
+    the call finds the poppet (at rest under the same pressures, moving, or new pressures)."""
+    now = _situated(t0, situation)[0].t
+    rounding = 1e-12 * max(1.0, abs(now))
+    for t_end in (now, now - rounding, now - 0.5 * rounding):
+        model, p_command = _situated(t0, situation)
+        before = model.get_state()
+        assert model.advance(t_end, p_command, P_UP) is False
+        assert model.get_state() == dict(before, t=t_end)
+    for t_end in (now - 1.5 * rounding, now - 3.0 * rounding, now - 1e-3, math.inf, math.nan):
+        model, p_command = _situated(t0, situation)
+        before = model.get_state()
+        with pytest.raises(ValueError) as refused:
+            model.advance(t_end, p_command, P_UP)
+        assert str(refused.value) == (f"t_end = {t_end!r} s must be finite and not before "
+                                      f"the current time {now!r} s")
+        assert model.get_state() == before
+
+
+def test_a_poppet_at_rest_under_the_same_pressures_reports_no_change():
+    """``advance`` says whether the state changed beyond the time: False at rest, the
+    second call under the same pressures too (where only the time moves, at no cost)."""
+    model = ValveModel()
+    assert model.advance(0.01, P_AMB, P_UP) is False  # vented: seated
+    assert model.advance(0.02, P_AMB, P_UP) is False
+    assert model.advance(0.03, P_OPEN, P_UP) is True  # it opens
+    assert model.advance(0.7, P_OPEN, P_UP) is True   # to the collar
+    assert model.advance(0.8, P_OPEN, P_UP) is False  # held there
+    assert model.advance(0.9, P_OPEN, P_UP) is False
+    assert model.t == 0.9 and model.x == ValveParameters.reference().x_stroke

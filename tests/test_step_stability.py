@@ -1,0 +1,115 @@
+"""RK4 kept within its stability region where the step control alone would leave it, as
+``ValveModel._integrate``'s docstring says: each step at most STABILITY_MARGIN times the
+stable step, RK4_REAL_LIMIT / beta where the eigenvalues are real (beta = 2 c |v| / m >=
+2 omega, judged at the larger of |v| and the drift speed sqrt(|F| / c)), RK4_DISC_LIMIT /
+omega where they are complex. Two cases where only that bound limits the step: a light
+poppet (1 g) drifting through a thin liquid (c = 0.5 N s2/m2) at its terminal speed (the
+solution smooth, the error estimate tiny), and the same poppet settling on a stiff spring
+(omega = 3162 rad/s) with the error control at its loosest. Every step attempted is
+recorded and checked against the bound, computed here; through the loop and through the
+one-step shortcut (host intervals within a step). Fast: no FMU."""
+
+import math
+
+import pytest
+
+import valve_model.motion as motion
+from valve_model import ValveModel, ValveParameters
+from valve_model.integrator import RK4_DISC_LIMIT, RK4_REAL_LIMIT
+
+P_AMB = 1.0e5        # Pa absolute
+P_UP = 5.0e5         # Pa absolute
+MARGIN = 0.97        # STABILITY_MARGIN, the share of the stable step a step may take
+DRIVE = 50.0         # N, the net force at rest: a terminal speed sqrt(DRIVE / c) = 10 m/s
+
+#: No spring (omega = 0: the eigenvalues are real at any speed), no preload, a metre of
+#: stroke, the chamber full of a liquid whose Eq. (8) coefficient is 0.5 N s2/m2.
+BASE = ValveParameters.reference().with_changes(x_air=0.0, k=0.0, x_c=0.0, m=1e-3, f=1.0,
+                                                x_stroke=1.0, h=1e-2)
+THIN = BASE.with_changes(rho_oil=0.5 / BASE.damping(1.0))
+#: A spring of 1e4 N/m (omega = 3162 rad/s, the equilibrium at 5 mm), the error control at
+#: its loosest: a tolerance of 1e-2 and the floors at their largest.
+STIFF = THIN.with_changes(k=1e4, f=0.0, tolerance=1e-2, x_floor=1.0, v_floor=100.0)
+#: The same with a liquid ten times as dense (c = 5 N s2/m2): the poppet settles through
+#: the band 2 omega < beta < 3 omega, where the eigenvalues are real but the larger is up to
+#: 2.6 omega, at steps the bound limits.
+STIFF_DAMPED = STIFF.with_changes(rho_oil=10.0 * STIFF.rho_oil)
+
+
+def stable_step(params, v, a0):
+    """RK4's stable step (s) at the larger of |v| and the drift speed of acceleration a0."""
+    c, m = params.c_oil, params.m
+    speed = max(abs(v), math.sqrt(abs(a0) * m / c))
+    beta, omega = 2.0 * c * speed / m, math.sqrt(params.k / params.m)
+    if beta >= 2.0 * omega and beta > 0.0:
+        return RK4_REAL_LIMIT / beta
+    return RK4_DISC_LIMIT / omega if omega > 0.0 else math.inf
+
+
+def attempts(monkeypatch, params, interval, until=0.05):
+    """Every step attempted (t, x, v, h, a0) opening under a held command of net force
+    DRIVE, in host intervals of ``interval`` s, until ``until`` s or x > 0.9 m."""
+    record, step = [], motion.rk4_embedded_step
+
+    def recorded(accel, t, x, v, h, a0):
+        record.append((t, x, v, h, a0))
+        return step(accel, t, x, v, h, a0)
+
+    monkeypatch.setattr(motion, "rk4_embedded_step", recorded)
+    model = ValveModel(params)
+    p_command = P_AMB + (DRIVE - model.driving_force(P_AMB, P_UP)) / params.A_piston
+    t = 0.0
+    while t < until - 1e-12 and model.x < 0.9:
+        t += interval
+        model.advance(t, p_command, P_UP)
+    return model, record
+
+
+def test_the_case_is_one_where_the_stable_step_decides(monkeypatch):
+    """The liquid is thin (c <= 1), the terminal speed 10 m/s, its stable step 0.28 ms,
+    35 times shorter than h: the step the error estimate allows is longer still."""
+    assert 0.4 < THIN.c_oil <= 1.0
+    v_term = math.sqrt((DRIVE - THIN.f) / THIN.c_oil)
+    assert stable_step(THIN, v_term, 0.0) < THIN.h / 30
+    model, record = attempts(monkeypatch, THIN, 1e-3)
+    assert model.v == pytest.approx(v_term, rel=1e-6)
+    worst = max(h / stable_step(THIN, v, a0) for _, _, v, h, a0 in record)
+    assert worst == pytest.approx(MARGIN, rel=1e-9)  # the bound binds
+
+
+@pytest.mark.parametrize("interval", [1e-3, 1e-4, None])
+def test_no_step_beyond_the_stable_step(monkeypatch, interval):
+    """Host intervals of 1 ms (the loop, several steps a call), 0.1 ms (the shortcut, one
+    step a call), and just beyond the share of the stable step a step may take (None:
+    0.985 of it at the terminal speed, where the shortcut must leave the step to the loop)."""
+    if interval is None:
+        interval = 0.985 * stable_step(THIN, math.sqrt((DRIVE - THIN.f) / THIN.c_oil), 0.0)
+    model, record = attempts(monkeypatch, THIN, interval)
+    assert model.x > 0.3 and len(record) > 100
+    for t, x, v, h, a0 in record:
+        assert h <= MARGIN * stable_step(THIN, v, a0) * (1.0 + 1e-12), (t, x, v, h)
+
+
+def test_the_stiff_case_settles_where_the_bound_on_omega_decides(monkeypatch):
+    model, record = attempts(monkeypatch, STIFF, 1e-3, until=0.2)
+    assert model.x == pytest.approx((DRIVE - STIFF.f) / STIFF.k, rel=1e-9)  # settled
+    omega = math.sqrt(STIFF.k / STIFF.m)
+    complex_ = [h * omega for _, _, v, h, a0 in record
+                if stable_step(STIFF, v, a0) == RK4_DISC_LIMIT / omega]
+    assert len(complex_) > 100
+    assert max(complex_) == pytest.approx(MARGIN * RK4_DISC_LIMIT, rel=1e-9)  # it binds
+
+
+@pytest.mark.parametrize("params", [STIFF, STIFF_DAMPED], ids=["c 0.5", "c 5"])
+@pytest.mark.parametrize("interval", [1e-3, 1e-4, None])
+def test_no_step_beyond_the_stable_step_on_a_stiff_spring(monkeypatch, interval, params):
+    """Host intervals of 1 ms (the loop), 0.1 ms (the shortcut) and just beyond the share
+    of the stable step a step may take (None: 0.985 RK4_DISC_LIMIT / omega)."""
+    if interval is None:
+        interval = 0.985 * RK4_DISC_LIMIT / math.sqrt(params.k / params.m)
+    model, record = attempts(monkeypatch, params, interval, until=0.2)
+    assert len(record) > 100
+    # settling about its equilibrium (quadratic damping fades slowly at small amplitude)
+    assert model.x == pytest.approx((DRIVE - params.f) / params.k, rel=1e-2)
+    for t, x, v, h, a0 in record:
+        assert h <= MARGIN * stable_step(params, v, a0) * (1.0 + 1e-12), (t, x, v, h)
