@@ -7,6 +7,7 @@ import math
 
 import pytest
 
+import valve_model.motion as motion
 from valve_model import ValveModel, ValveParameters
 
 P_AMB = 1.0e5        # Pa absolute
@@ -170,3 +171,80 @@ def test_a_poppet_at_rest_under_the_same_pressures_reports_no_change():
     assert model.advance(0.8, P_OPEN, P_UP) is False  # held there
     assert model.advance(0.9, P_OPEN, P_UP) is False
     assert model.t == 0.9 and model.x == ValveParameters.reference().x_stroke
+
+
+@pytest.mark.parametrize("t0, fails", [(0.0, False), (10.0, True)])
+def test_the_step_floor_grows_with_the_time(monkeypatch, t0, fails):
+    """The shortest step the control may ask for is MIN_STEP max(1, |t_end|): late in a
+    run, where the time's own rounding is coarser, the first step the 2 mm orifice's oil
+    phase needs after its velocity reset (3.6e-6 s) is below the floor of a call ending at
+    t = 10.2 s (MIN_STEP = 1e-6 s times 10.2), not below that of one ending before 1 s."""
+    from valve_model import StepSizeError
+    monkeypatch.setattr(motion, "MIN_STEP", 1e-6)
+    model = ValveModel(ValveParameters.reference().with_changes(d_orifice=2e-3), t0=t0)
+    model.advance(t0 + 0.005, P_OPEN, P_UP)  # the air phase: long steps
+    before = model.get_state()
+    if fails:
+        with pytest.raises(StepSizeError, match=r"need a step of 3\.58e-06 s, below its floor 1\.02e-05 s"):
+            model.advance(t0 + 0.2, P_OPEN, P_UP)
+        assert model.get_state() == before
+    else:
+        model.advance(t0 + 0.2, P_OPEN, P_UP)
+        assert model.event_time("oil_reached") is not None
+
+
+def test_a_poppet_at_its_terminal_speed_to_the_bit_goes_on_at_it():
+    """No spring, in the liquid, moving at a speed where the damping and the friction take
+    the whole driving force (zero acceleration to the bit): a fixed point, where the first
+    step's transient sizing has no transient to size. It moves on at that speed."""
+    params = ValveParameters.reference().with_changes(x_air=0.0, k=0.0, x_c=0.0)
+    opening = ValveModel(params)
+    opening.advance(0.01, P_OPEN, P_UP)
+    state = opening.get_state()
+    v, p_command = 0.02, P_AMB + 14.0e5
+    force, c = opening.driving_force(p_command, P_UP), params.c_oil
+    # the friction that leaves no acceleration, in the order Eq. (14) is evaluated
+    terminal = params.with_changes(f=force - params.k * state["x"] - c * v * abs(v))
+    model = ValveModel(terminal)
+    model.set_state(dict(state, v=v))
+    model.advance(state["t"] + 0.1, p_command, P_UP)
+    assert model.v == v and model.direction == 1
+    assert model.x == pytest.approx(state["x"] + 0.1 * v, rel=1e-12)
+
+
+def test_closing_through_a_liquid_that_cavitates_at_ambient_pressure():
+    """p_vapour = p_ambient: chamber 2 cannot be drawn below ambient at all, so the liquid
+    exerts no suction on the way down (the poppet closes as through air), and nothing
+    bounds the speed at which the suction would act (no stable step to judge from it)."""
+    params = ValveParameters.reference().with_changes(p_vapour=1.0e5)
+    assert params.cavitation_force == 0.0
+    model = ValveModel(params)
+    model.advance(0.7, P_OPEN, P_UP)
+    model.advance(1.0, P_AMB, P_UP)
+    assert model.x == 0.0 and model.counts["seated"] == 1
+    air = ValveModel(ValveParameters.reference().with_changes(x_air=1.0))
+    air.advance(0.7, P_OPEN, P_UP)
+    air.advance(1.0, P_AMB, P_UP)
+    assert model.event_velocity("seated") == pytest.approx(air.event_velocity("seated"),
+                                                          rel=1e-6)
+
+
+def test_a_start_from_rest_mid_stroke_or_from_the_collar_is_an_event_at_zero_speed():
+    """Without oil, a command that balances the spring mid-stroke: the poppet swings about
+    the balance until the friction holds it (stopped); a higher command starts it again
+    ("started", at the call's start, from speed 0); at the collar a vented command makes it
+    leave ("left_full_stroke", from speed 0)."""
+    params = ValveParameters.reference().with_changes(x_air=1.0)
+    model = ValveModel(params)
+    balance = P_AMB + (params.k * 0.01 - model.driving_force(P_AMB, P_UP)) / params.A_piston
+    model.advance(1.0, balance, P_UP)  # about 10 mm: friction stops it within f / k
+    assert model.direction == 0 and 0.0 < model.x < params.x_stroke
+    assert "started" not in model.counts
+    model.advance(1.2, P_OPEN, P_UP)  # on to the collar
+    t_start, name, v_start = next(e for e in model.events if e[1] == "started")
+    assert (t_start, v_start) == (1.0, 0.0) and model.counts["started"] == 1
+    assert model.event_time("started") == 1.0 and model.event_velocity("started") == 0.0
+    model.advance(1.5, P_AMB, P_UP)  # vented: it leaves the collar and seats
+    t_leave, _, v_leave = next(e for e in model.events if e[1] == "left_full_stroke")
+    assert t_leave == 1.2 and v_leave == 0.0
+    assert model.event_velocity("left_full_stroke") == 0.0
