@@ -185,7 +185,9 @@ def test_the_step_floor_grows_with_the_time(monkeypatch, t0, fails):
     model.advance(t0 + 0.005, P_OPEN, P_UP)  # the air phase: long steps
     before = model.get_state()
     if fails:
-        with pytest.raises(StepSizeError, match=r"need a step of 3\.58e-06 s, below its floor 1\.02e-05 s"):
+        with pytest.raises(StepSizeError, match=r"cannot go on at t = 10\.00643\d* s \(x = "
+                           r"0\.015 m, v = 0\.0 m/s\): it would need a step of 3\.58e-06 s, "
+                           r"below its floor 1\.02e-05 s \(error estimate nan"):
             model.advance(t0 + 0.2, P_OPEN, P_UP)
         assert model.get_state() == before
     else:
@@ -248,3 +250,15 @@ def test_a_start_from_rest_mid_stroke_or_from_the_collar_is_an_event_at_zero_spe
     t_leave, _, v_leave = next(e for e in model.events if e[1] == "left_full_stroke")
     assert t_leave == 1.2 and v_leave == 0.0
     assert model.event_velocity("left_full_stroke") == 0.0
+
+
+def test_a_step_as_long_as_the_floor_is_taken(monkeypatch):
+    """The floor is the shortest step allowed, not one below it: with MIN_STEP = h, a call
+    of 1.5 h from the seat takes its first step of h (h = 0.5 ms: the air phase's error
+    allows it, no cap) and ends with a step cut to the interval's end (cut steps are not
+    held to the floor)."""
+    params = ValveParameters.reference().with_changes(h=5e-4)
+    monkeypatch.setattr(motion, "MIN_STEP", params.h)
+    model = ValveModel(params)
+    model.advance(1.5 * params.h, P_OPEN, P_UP)
+    assert model.step_counts == [2, 0, 0, 0, 0] and model.x > 0.0
