@@ -7,7 +7,8 @@ poppet (1 g) drifting through a thin liquid (c = 0.5 N s2/m2) at its terminal sp
 solution smooth, the error estimate tiny), and the same poppet settling on a stiff spring
 (omega = 3162 rad/s) with the error control at its loosest. Every step attempted is
 recorded and checked against the bound, computed here; through the loop and through the
-one-step shortcut (host intervals within a step). Fast: no FMU."""
+one-step shortcut (host intervals within a step). And every step kept is within the
+tolerance, by the error measure written out here. Fast: no FMU."""
 
 import math
 
@@ -113,3 +114,36 @@ def test_no_step_beyond_the_stable_step_on_a_stiff_spring(monkeypatch, interval,
     assert model.x == pytest.approx((DRIVE - params.f) / params.k, rel=1e-2)
     for t, x, v, h, a0 in record:
         assert h <= MARGIN * stable_step(params, v, a0) * (1.0 + 1e-12), (t, x, v, h)
+
+
+def _accepted(record):
+    """The attempts (t, x, v, h, result) the step control kept: those after which it went
+    on from another time (a rejected step is redone from the same t)."""
+    return [a for a, b in zip(record, record[1:] + [None]) if b is None or b[0] != a[0]]
+
+
+@pytest.mark.parametrize("case", ["reference opening and closing", "2 mm orifice", "no oil"])
+def test_every_step_kept_is_within_the_tolerance(monkeypatch, case):
+    """A step is accepted only if its error estimate is within the tolerance: |err_x| <=
+    tol max(|x|, |x1|, x_floor) and |err_v| <= tol max(|v|, |v1|, v_floor) (the error
+    measure written out here), through the air, the oil and the closing."""
+    changes = {"reference opening and closing": {}, "2 mm orifice": {"d_orifice": 2e-3},
+               "no oil": {"x_air": 1.0}}[case]
+    params = ValveParameters.reference().with_changes(**changes)
+    record, step = [], motion.rk4_embedded_step
+
+    def recorded(accel, t, x, v, h, a0):
+        result = step(accel, t, x, v, h, a0)
+        record.append((t, x, v, h, result))
+        return result
+
+    monkeypatch.setattr(motion, "rk4_embedded_step", recorded)
+    model = ValveModel(params)
+    for t_end, p_command in ((0.7, 30e5), (1.0, P_AMB)):
+        model.advance(t_end, p_command, P_UP)
+    kept, tol = _accepted(record), params.tolerance
+    assert model.counts["seated"] == 1 and len(kept) > 5
+    assert len(record) > len(kept)  # some steps were redone: the control works at its edge
+    for t, x, v, h, (x1, v1, _, err_x, err_v) in kept:
+        assert abs(err_x) <= tol * max(x, x1, params.x_floor), (t, h)
+        assert abs(err_v) <= tol * max(abs(v), abs(v1), params.v_floor), (t, h)
