@@ -147,3 +147,49 @@ def test_every_step_kept_is_within_the_tolerance(monkeypatch, case):
     for t, x, v, h, (x1, v1, _, err_x, err_v) in kept:
         assert abs(err_x) <= tol * max(x, x1, params.x_floor), (t, h)
         assert abs(err_v) <= tol * max(abs(v), abs(v1), params.v_floor), (t, h)
+
+
+def _redo_rule(params, x, v, h, a0, result):
+    """The step a rejected one (from x, v, of h) is redone with, by the rule of
+    ``_integrate``'s docstring written out: shorter by the controller's factor 0.9 err^(-1/4)
+    (at least 0.2, at most 1) where the error was too large; where the end state's stable
+    step was exceeded, at most 0.97 of it, but not below 0.2 h; else (only the direction of
+    x was wrong) half. c is the liquid's throughout (a fully filled chamber)."""
+    x1, v1, _, err_x, err_v = result
+    d = 1 if v > 0.0 or (v == 0.0 and a0 > 0.0) else -1
+    tol = params.tolerance
+    err = max(abs(err_x) / (tol * max(x, x1, params.x_floor)),
+              abs(err_v) / (tol * max(v * d, v1 * d, params.v_floor)))
+    end_stable = stable_step(params, v1 * d if v1 * d > 0.0 else 0.0, 0.0)
+    retry = h * min(1.0, max(0.2, 0.9 * err ** -0.25)) if err > 1.0 else h
+    if h > end_stable and MARGIN * end_stable < retry:
+        retry = max(MARGIN * end_stable, 0.2 * h)
+    return 0.5 * h if retry >= h else retry
+
+
+@pytest.mark.parametrize("params", [
+    STIFF, STIFF_DAMPED, STIFF.with_changes(tolerance=1e-6, x_floor=1e-3, v_floor=1e-2)],
+    ids=["stiff c 0.5", "stiff c 5", "stiff c 0.5, tolerance 1e-6"])
+def test_a_rejected_step_is_redone_by_the_controllers_rule(monkeypatch, params):
+    """Every step redone (an attempt followed by another from the same time) has the
+    length the rule gives: the settling poppet's steps are redone for the error and for
+    the direction of x (its speed reverses within them); at tolerance 1e-6 hundreds."""
+    record, step = [], motion.rk4_embedded_step
+
+    def recorded(accel, t, x, v, h, a0):
+        result = step(accel, t, x, v, h, a0)
+        record.append((t, x, v, h, a0, result))
+        return result
+
+    monkeypatch.setattr(motion, "rk4_embedded_step", recorded)
+    model = ValveModel(params)
+    p_command = P_AMB + (DRIVE - model.driving_force(P_AMB, P_UP)) / params.A_piston
+    t = 0.0
+    while t < 0.2 - 1e-12 and model.x < 0.9:
+        t += 1e-3
+        model.advance(t, p_command, P_UP)
+    redone = [(a, b) for a, b in zip(record, record[1:]) if b[0] == a[0]]
+    assert redone
+    for (t, x, v, h, a0, result), following in redone:
+        assert following[3] == pytest.approx(_redo_rule(params, x, v, h, a0, result),
+                                             rel=1e-12), (t, x, v, h)
