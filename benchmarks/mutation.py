@@ -25,16 +25,21 @@ part takes hours on 2 cores (the step loop's mutants run every test of the subse
 of them never end until their time limit); the document gives the time of its last run and
 how far it got. A stopped ``mutmut run`` resumes where it stopped when started again in
 ``--work/mutmut`` (``VALVE_MUTATION_RUN=1 PYTEST_TIMEOUT=40 python -m mutmut run``), and
-``--part collect`` then reads it.
+``--part collect`` then reads it. ``--part rerun`` judges what mutmut left (its survivors,
+and the mutants it did not reach) against the tests as they are now, through
+``mutant_worker.py`` (mutmut's own MUTANT_UNDER_TEST, in forked children); ``--minutes``
+bounds it, and ``--part fold`` takes in the verdicts of one that was stopped.
 """
 
 import argparse
 import json
+import math
 import os
 import re
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,10 +54,11 @@ MUTATED = {"valve_model": ROOT / "fmu_src" / "valve_model",
            "front_channel.py": ROOT / "fmu_src" / "front_channel.py"}
 #: The fast subset: closed forms, hand derivations, invariants, properties, the slave in
 #: this process (about 30 s together; the FMU's tests are left out by tests/conftest.py).
-MUTATION_TESTS = ("test_model.py", "test_model_states.py", "test_parameters.py",
+MUTATION_TESTS = ("test_model.py", "test_model_accounts.py", "test_model_boundaries.py",
+                  "test_step_stability.py", "test_model_states.py", "test_parameters.py",
                   "test_derivations.py", "test_plant.py", "test_properties.py",
                   "test_slave.py", "test_command.py", "test_command_edges.py",
-                  "test_model_edges.py")
+                  "test_model_edges.py", "test_model_inputs.py")
 #: String mutations change messages and names only: checked through the FMU elsewhere.
 DISABLED_MUTATIONS = ("string.wrap", "string.lower", "string.upper", "string.method.swap")
 
@@ -190,70 +196,165 @@ def stage_tests(work):
     (work / "pyproject.toml").write_text(PYPROJECT.format(tests=tests, disabled=disabled))
 
 
-def rerun_survivors(work, jobs, statuses=None, tests=None):
-    """The mutants that ``work``'s mutmut run left (survived, or reached by no test) and that
-    are not explained as equivalent, each run again against the tests as they are now:
-    (results with theirs replaced by "killed"/"survived" or "timeout", seconds).
+def rerun_verdicts(work):
+    """{mutant: verdict} of the reruns as ``rerun.jsonl`` has them (the latest per mutant):
+    those of a rerun stopped before it could write them into the data."""
+    progress, verdicts = work.parent / "rerun.jsonl", {}
+    if progress.is_file():
+        for line in progress.read_text(encoding="utf-8").splitlines():
+            entry = json.loads(line)
+            verdicts[entry["mutant"]] = entry["status"]
+    return verdicts
+
+
+def rerun_survivors(work, jobs, statuses=None, tests=None, minutes=None):
+    """The mutants that ``work``'s mutmut run left (survived, reached by no test, or not
+    checked: a run stopped before it reached them) and that are not explained as
+    equivalent, each run against the tests as they are now: (results with theirs replaced
+    by "killed", "timeout" or "survived", seconds).
 
     Not through ``mutmut run``: mutmut resets every verdict of the functions an edited test
     file covers, and all of them when the test selection changes, so a new test file would
-    cost the whole run again. mutmut's own mechanism instead, in a copy of its mutants
-    (``rerun/``): MUTANT_UNDER_TEST selects one, the subset runs up to its first failure,
-    the files written since the run first (``--ff`` order is not kept across copies)."""
+    cost the whole run again, and it runs a mutant only against the staged selection. This
+    is mutmut's own mechanism instead, in a copy of its mutants (``rerun/``):
+    MUTANT_UNDER_TEST selects one, the subset runs up to its first failure, the files
+    written since the run first (``--ff`` order is not kept across copies). The modules
+    none of whose mutants runs are the code as it is now (a fix made since the run, which a
+    test now checks, would otherwise kill every mutant); those whose mutants run must be
+    as staged. Each verdict is appended to ``rerun.jsonl`` as it comes; a rerun stopped
+    part-way goes on from there if the code and the tests are the same."""
     explained = equivalent()  # survivors explained as equivalent would only survive again
     statuses = dict(statuses or results(work))  # those of the last (re)run
-    names = [m for m, status in statuses.items() if status in ("survived", "no tests")
-             and diff_of(work, m)[:3] not in explained]
+    names = sorted((m for m, status in statuses.items()
+                    if status in ("survived", "no tests", "not checked")
+                    and (status == "not checked" or diff_of(work, m)[:3] not in explained)),
+                   key=lambda m: statuses[m] == "not checked")  # the survivors first
+    deadline = math.inf if minutes is None else time.perf_counter() + 60.0 * minutes
     modules = {re.split(r"\.x(?:ǁ|_)", m)[0] for m in names}
-    for module in modules:  # the code of the mutants to run is the code staged
-        path = ROOT / "fmu_src" / (module.replace(".", "/") + ".py")
-        if (work / "src" / path.relative_to(ROOT / "fmu_src")).read_bytes() != path.read_bytes():
-            raise SystemExit(f"{path} changed since it was staged: run --part mutmut")
     copy = work.parent / "rerun"
-    if copy.exists():
-        shutil.rmtree(copy)
-    _copy_tree(work / "mutants", copy)
-    shutil.rmtree(copy / "tests")
-    (copy / "tests").mkdir()
+    fresh = work.parent / "rerun-new"
+    if fresh.exists():
+        shutil.rmtree(fresh)
+    _copy_tree(work / "mutants", fresh)
+    for path in sorted((ROOT / "fmu_src").rglob("*.py")):
+        relative = path.relative_to(ROOT / "fmu_src")
+        if not (work / "src" / relative).is_file():
+            continue  # not mutated (the tank's FMU, the build's helpers)
+        module = str(relative.with_suffix("")).replace("/", ".")
+        if (work / "src" / relative).read_bytes() == path.read_bytes():
+            continue
+        if module in modules:
+            raise SystemExit(f"{path} changed since it was staged: run --part mutmut")
+        shutil.copy2(path, fresh / "src" / relative)  # no mutant of it runs: as it is now
+    shutil.rmtree(fresh / "tests")
+    (fresh / "tests").mkdir()
     for name in ("conftest.py",) + MUTATION_TESTS:
-        shutil.copy2(ROOT / "tests" / name, copy / "tests" / name)
+        shutil.copy2(ROOT / "tests" / name, fresh / "tests" / name)
     staged = {path.name: path.read_bytes() for path in (work / "tests").glob("*.py")}
     order = sorted(tests or MUTATION_TESTS, key=lambda name: staged.get(name) == (
         ROOT / "tests" / name).read_bytes())  # new and edited files first
     env = mutant_env()
 
-    changed = [name for name in order
-               if staged.get(name) != (ROOT / "tests" / name).read_bytes()]
+    # a stopped rerun of the same code: its kills stand while its test files are as they
+    # were (tests added since can only kill more), the rest where the tests are the same
+    def same(relatives):
+        return copy.exists() and all(
+            (copy / r).is_file() and (copy / r).read_bytes() == (fresh / r).read_bytes()
+            for r in relatives)
+    progress = work.parent / "rerun.jsonl"
+    done = {}
+    kept = []  # the verdicts that stand, written back: the copy they were judged in goes
+    if same(p.relative_to(fresh) for p in (fresh / "src").rglob("*.py")) and progress.is_file():
+        for line in progress.read_text(encoding="utf-8").splitlines():
+            entry = json.loads(line)
+            killer = entry.get("killer")  # the test that failed: its file must be the same
+            files = ((killer.split("::")[0][len("tests/"):],) if killer else entry["tests"])
+            if (entry["status"] in ("killed", "timeout") or entry["tests"] == order
+                    and entry["status"] == "survived") and same(
+                    Path("tests", name) for name in ("conftest.py", *files)):
+                done[entry["mutant"]] = entry["status"]
+                kept.append(line + "\n")
+    progress.write_text("".join(kept), encoding="utf-8")
+    if copy.exists():
+        shutil.rmtree(copy)
+    fresh.rename(copy)
+
+    killers, lock = [], threading.Lock()  # the tests that killed mutants, latest first
+    clean_seconds = {}  # test id -> its time unmutated (setup, call and teardown)
+
+    workers, local = [], threading.local()  # one mutant_worker.py per thread
+
+    def pytest(mutant, *args):
+        worker = getattr(local, "worker", None)
+        if worker is None:
+            worker = local.worker = subprocess.Popen(
+                [sys.executable, str(Path(__file__).with_name("mutant_worker.py"))],
+                cwd=copy, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+            workers.append(worker)
+        worker.stdin.write(json.dumps([mutant, "-x", "-q", "-p", "no:cacheprovider", "-p",
+                                       "no:randomly", *args]) + "\n")
+        worker.stdin.flush()
+        answer = json.loads(worker.stdout.readline())
+        return subprocess.CompletedProcess(args, answer["code"], answer["output"])
 
     def one(mutant):
-        for files in (changed, order):  # the files written since the run alone first: cheap
-            proc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p",
-                                   "no:cacheprovider", "-p", "no:randomly",
-                                   *[f"tests/{name}" for name in files]], cwd=copy,
-                                  env=dict(env, MUTANT_UNDER_TEST=mutant),
-                                  capture_output=True, text=True)
-            if proc.returncode != 0:
-                break
-        return mutant, {0: "survived", 1: "killed"}.get(proc.returncode,
-                                                         f"error ({proc.returncode})")
+        if mutant in done:
+            return mutant, done[mutant]
+        if time.perf_counter() > deadline:  # --minutes: left as it was
+            return mutant, statuses[mutant]
+        # the tests that killed the latest mutants first (most kill a neighbour too: a few
+        # seconds instead of the subset's minute), then the whole subset
+        with lock:
+            first = killers[:KILLERS_FIRST]
+        # a killer that runs 5 times as long as unmutated (at least 10 s) is a timeout
+        limit = min(MUTANT_TEST_TIMEOUT, max(10.0, 5.0 * max(
+            (clean_seconds.get(name, MUTANT_TEST_TIMEOUT) for name in first), default=0.0)))
+        proc = pytest(mutant, f"--timeout={limit:g}", *first) if first else None
+        if proc is None or proc.returncode != 1:  # passed, or a test no longer there
+            proc = pytest(mutant, *[f"tests/{name}" for name in order])
+        status = {0: "survived", 1: "killed"}.get(proc.returncode,
+                                                   f"error ({proc.returncode})")
+        if status == "killed" and "Timeout (>" in proc.stdout:  # pytest-timeout's failure
+            status = "timeout"
+        failed = re.search(r"^FAILED (tests/\S+?(?:\[.*?\])?)(?: - |$)", proc.stdout,
+                           re.MULTILINE)  # a test id, its parameters may hold spaces
+        if failed:
+            with lock:
+                if failed.group(1) in killers:
+                    killers.remove(failed.group(1))
+                killers.insert(0, failed.group(1))
+        with open(progress, "a", encoding="utf-8") as out:
+            out.write(json.dumps({"mutant": mutant, "status": status, "tests": order,
+                                  "killer": failed.group(1) if failed else None}) + "\n")
+        return mutant, status
 
-    # the tests must pass on the staged code without a mutant (code changed elsewhere since
-    # it was staged, e.g. a fix a test now checks, would otherwise kill every mutant)
     clean = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                            "--durations=0", "--durations-min=0",
                             *[f"tests/{name}" for name in order]], cwd=copy, env=env,
                            capture_output=True, text=True)
+    for seconds, name in re.findall(r"^([\d.]+)s (?:setup|call|teardown) +(\S.*)$",
+                                    clean.stdout, re.MULTILINE):
+        clean_seconds[name] = clean_seconds.get(name, 0.0) + float(seconds)
     if clean.returncode != 0:
         raise SystemExit("the tests fail on the staged code without a mutant: run --part "
                          "mutmut, or rerun with --tests that do not depend on what changed\n"
                          + clean.stdout[-2000:])
     started = time.perf_counter()
     from concurrent.futures import ThreadPoolExecutor
-    with ThreadPoolExecutor(max_workers=jobs) as pool:
-        for mutant, status in pool.map(one, names):
-            statuses[mutant] = status
-            print(f"  {mutant}: {status}", flush=True)
+    try:
+        with ThreadPoolExecutor(max_workers=jobs) as pool:
+            for mutant, status in pool.map(one, names):
+                statuses[mutant] = status
+                print(f"  {mutant}: {status}", flush=True)
+    finally:
+        for worker in workers:
+            worker.stdin.close()
+            worker.wait()
     return statuses, time.perf_counter() - started
 
+
+#: How many of the tests that killed the latest mutants a rerun tries first.
+KILLERS_FIRST = 8
 
 #: A test of a mutant still running after this many seconds (wall clock) fails
 #: (pytest-timeout, through its PYTEST_TIMEOUT variable, which mutmut's configuration does
@@ -265,9 +366,13 @@ MUTANT_TEST_TIMEOUT = 40
 
 def mutant_env():
     """The environment of a mutant's tests: mutation mode (tests/conftest.py), the per-test
-    time limit, and not CI (whose rule that a skip fails does not apply to a subset)."""
+    time limit, not CI (whose rule that a skip fails does not apply to a subset), and the
+    bytecode kept."""
     env = dict(os.environ, VALVE_MUTATION_RUN="1", PYTEST_TIMEOUT=str(MUTANT_TEST_TIMEOUT))
     env.pop("CI", None)
+    # compiled once, not in every test process: the mutated motion.py, every mutant of it
+    # inline, is 7 MB of source, 4 s to compile
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     return env
 
 
@@ -460,17 +565,22 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--jobs", type=int, default=2,
                         help="mutants (or seeded bugs) tested at once (default %(default)s)")
-    parser.add_argument("--part", choices=("mutmut", "rerun", "collect", "seeded", "both",
-                                           "document"),
+    parser.add_argument("--part", choices=("mutmut", "rerun", "fold", "collect", "seeded",
+                                           "both", "document"),
                         default="both",
                         help="which part to run (rerun: the mutants the last mutmut run did "
                              "not kill, with the tests as they are now; collect: only read "
                              "the results of a mutmut run in --work, e.g. one resumed by "
-                             "hand; document: only the document, from the last runs' data "
+                             "hand; fold: the verdicts a stopped rerun left in rerun.jsonl; "
+                             "document: only the document, from the last runs' data "
                              "and the explanations as they are now); the other is kept from "
                              "the last run's data in --work (default %(default)s)")
     parser.add_argument("--seconds", type=float, default=None,
-                        help="with --part collect: the wall time of that mutmut run")
+                        help="with --part collect: the wall time of that mutmut run; with "
+                             "--part fold: that of the stopped rerun")
+    parser.add_argument("--minutes", type=float, default=None,
+                        help="with --part rerun: start no mutant after this many minutes "
+                             "(the survivors go first; the rest stay not checked)")
     parser.add_argument("--tests", nargs="+", default=None, metavar="FILE",
                         help="with --part rerun: only these of the subset's files (names in "
                              "tests/), e.g. when code outside the mutants changed since the "
@@ -485,11 +595,16 @@ def main(argv=None):
     data_file = args.work / "data.json"
     data = json.loads(data_file.read_text()) if data_file.is_file() else {}
     mine = {}
-    if args.part in ("mutmut", "rerun", "collect", "both"):
+    if args.part in ("mutmut", "rerun", "fold", "collect", "both"):
         first = data.get("mutmut", {}).get("seconds")
-        if args.part == "rerun":
+        if args.part == "fold":  # a stopped rerun's verdicts, as if it had finished
+            statuses = dict(data["mutmut"]["statuses"], **rerun_verdicts(args.work / "mutmut"))
+            rerun = data["mutmut"].get("rerun_seconds") or 0.0
+            rerun += args.seconds or 0.0
+        elif args.part == "rerun":
             statuses, rerun = rerun_survivors(args.work / "mutmut", args.jobs,
-                                           data.get("mutmut", {}).get("statuses"), args.tests)
+                                              data.get("mutmut", {}).get("statuses"),
+                                              args.tests, args.minutes)
             rerun += data.get("mutmut", {}).get("rerun_seconds") or 0.0  # all reruns
         elif args.part == "collect":  # a run made by hand (resumed: `mutmut run` in --work)
             statuses, rerun = results(args.work / "mutmut"), data.get("mutmut", {}).get(
@@ -511,6 +626,12 @@ def main(argv=None):
                               "removed": removed, "added": added, "diff": body,
                               "reason": reason})
         by_file, total = summary(statuses)
+        own = results(args.work / "mutmut")  # mutmut's own verdicts, before any rerun
+        total["mutmut did not reach"] = sum(own.get(mutant) == "not checked"
+                                            for mutant in statuses)
+        total["killed by a rerun"] = sum(
+            status in ("killed", "timeout") and own.get(mutant) not in ("killed", "timeout")
+            for mutant, status in statuses.items())
         mine["mutmut"] = {"by_file": by_file, "total": total, "survivors": survivors,
                           "statuses": statuses,
                           "seconds": first, "rerun_seconds": rerun, "jobs": args.jobs,
