@@ -189,7 +189,55 @@ def test_a_rejected_step_is_redone_by_the_controllers_rule(monkeypatch, params):
         t += 1e-3
         model.advance(t, p_command, P_UP)
     redone = [(a, b) for a, b in zip(record, record[1:]) if b[0] == a[0]]
-    assert redone
+    assert redone and model.step_counts[motion.REJECTED] == len(redone)  # each counted once
     for (t, x, v, h, a0, result), following in redone:
         assert following[3] == pytest.approx(_redo_rule(params, x, v, h, a0, result),
                                              rel=1e-12), (t, x, v, h)
+
+
+def test_a_step_redone_below_the_floor_fails_the_call(monkeypatch):
+    """Where a step redone for its error would be shorter than the floor (MIN_STEP, set for
+    one call of the tight stiff run just above a step that call redoes for its error, and
+    below every step it takes before), the call fails with StepSizeError naming that error
+    estimate (> 1), the state as it was: it does not stop the poppet (that is only for a
+    step whose x moved against the motion)."""
+    params = STIFF.with_changes(tolerance=1e-6, x_floor=1e-3, v_floor=1e-2)
+    record, step = [], motion.rk4_embedded_step
+
+    def recorded(accel, t, x, v, h, a0):
+        result = step(accel, t, x, v, h, a0)
+        record.append((t, x, v, h, a0, result))
+        return result
+
+    monkeypatch.setattr(motion, "rk4_embedded_step", recorded)
+    p_command = P_AMB + (DRIVE - ValveModel(params).driving_force(P_AMB, P_UP)) / params.A_piston
+    model, interval = ValveModel(params), 1e-3
+    for n in range(1, 51):
+        model.advance(n * interval, p_command, P_UP)
+
+    def call(attempt):  # the call an attempt belongs to, and whether it ends that call
+        ends = (attempt[0] + attempt[3]) / interval
+        return int(attempt[0] / interval), abs(ends - round(ends)) < 1e-6
+
+    chosen = None
+    for i, (a, b) in enumerate(zip(record, record[1:])):
+        x1, v1, _, err_x, err_v = a[5]
+        too_large = abs(err_x) > params.tolerance * max(a[1], x1, params.x_floor) or abs(
+            err_v) > params.tolerance * max(abs(a[2]), abs(v1), params.v_floor)
+        n = call(a)[0]
+        if b[0] == a[0] and too_large and all(
+                r[3] > 1.001 * b[3] or call(r)[1] for r in record[:i + 1] if call(r)[0] == n):
+            chosen = n, 1.001 * b[3]  # that call, a floor just above the redone step
+            break
+    assert chosen is not None
+    n, floor = chosen
+    monkeypatch.setattr(motion, "rk4_embedded_step", step)
+    model = ValveModel(params)
+    for k in range(1, n + 1):
+        model.advance(k * interval, p_command, P_UP)
+    before = model.get_state()
+    monkeypatch.setattr(motion, "MIN_STEP", floor)
+    with pytest.raises(motion.StepSizeError) as refused:
+        model.advance((n + 1) * interval, p_command, P_UP)
+    estimate = float(str(refused.value).split("(error estimate ")[1].split(" ")[0])
+    assert estimate > 1.0 and model.get_state() == before
