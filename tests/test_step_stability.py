@@ -193,6 +193,16 @@ def test_a_rejected_step_is_redone_by_the_controllers_rule(monkeypatch, params):
     for (t, x, v, h, a0, result), following in redone:
         assert following[3] == pytest.approx(_redo_rule(params, x, v, h, a0, result),
                                              rel=1e-12), (t, x, v, h)
+    # no growth right after a rejection: the step after one kept on its redo is no longer
+    # (where it goes on from the kept step's end in motion, and is not cut to a call's end)
+    checked = 0
+    for a, b, c in zip(record, record[1:], record[2:]):
+        ends = (c[0] + c[3]) / 1e-3
+        if (b[0] == a[0] and c[0] == b[0] + b[3] and c[2] != 0.0
+                and abs(ends - round(ends)) > 1e-6):
+            checked += 1
+            assert c[3] <= b[3], (b[0], b[3], c[3])
+    assert checked > 0
 
 
 def test_a_step_redone_below_the_floor_fails_the_call(monkeypatch):
@@ -227,10 +237,10 @@ def test_a_step_redone_below_the_floor_fails_the_call(monkeypatch):
         n = call(a)[0]
         if b[0] == a[0] and too_large and all(
                 r[3] > 1.001 * b[3] or call(r)[1] for r in record[:i + 1] if call(r)[0] == n):
-            chosen = n, 1.001 * b[3]  # that call, a floor just above the redone step
+            chosen = n, 1.001 * b[3], a, b  # that call, a floor just above the redone step
             break
     assert chosen is not None
-    n, floor = chosen
+    n, floor, (t, x, v, h, a0, (x1, v1, _, err_x, err_v)), redone = chosen
     monkeypatch.setattr(motion, "rk4_embedded_step", step)
     model = ValveModel(params)
     for k in range(1, n + 1):
@@ -239,5 +249,12 @@ def test_a_step_redone_below_the_floor_fails_the_call(monkeypatch):
     monkeypatch.setattr(motion, "MIN_STEP", floor)
     with pytest.raises(motion.StepSizeError) as refused:
         model.advance((n + 1) * interval, p_command, P_UP)
-    estimate = float(str(refused.value).split("(error estimate ")[1].split(" ")[0])
-    assert estimate > 1.0 and model.get_state() == before
+    err = max(abs(err_x) / (params.tolerance * max(x, x1, params.x_floor)),
+              abs(err_v) / (params.tolerance * max(abs(v), abs(v1), params.v_floor)))
+    end_stable = stable_step(params, abs(v1), 0.0)
+    assert err > 1.0 and model.get_state() == before
+    assert str(refused.value) == (
+        f"the step control cannot go on at t = {t!r} s (x = {x!r} m, v = {v!r} m/s): it "
+        f"would need a step of {redone[3]:.3g} s, below its floor {floor:g} s (error "
+        f"estimate {err:.3g} times tolerance = {params.tolerance:g}; RK4's stable step "
+        f"{end_stable:.3g} s)")
