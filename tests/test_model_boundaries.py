@@ -209,7 +209,7 @@ def test_a_poppet_at_its_terminal_speed_to_the_bit_goes_on_at_it():
     terminal = params.with_changes(f=force - params.k * state["x"] - c * v * abs(v))
     model = ValveModel(terminal)
     model.set_state(dict(state, v=v))
-    model.advance(state["t"] + 0.1, p_command, P_UP)
+    assert model.advance(state["t"] + 0.1, p_command, P_UP) is True  # x moved, v did not
     assert model.v == v and model.direction == 1
     assert model.x == pytest.approx(state["x"] + 0.1 * v, rel=1e-12)
 
@@ -262,3 +262,31 @@ def test_a_step_as_long_as_the_floor_is_taken(monkeypatch):
     model = ValveModel(params)
     model.advance(1.5 * params.h, P_OPEN, P_UP)
     assert model.step_counts == [2, 0, 0, 0, 0] and model.x > 0.0
+
+
+def test_a_call_of_one_ulp_reports_the_change_of_speed():
+    """A call one float of time long, in motion: x does not change in floats, v does, and
+    advance says the state changed (just after the oil's velocity reset, where the poppet
+    is slow and accelerating: v dt is far below x's last bit, a dt far above v's)."""
+    model = ValveModel()
+    model.advance(0.0065, P_OPEN, P_UP)  # the oil reached the orifice at 6.43 ms
+    x, v = model.x, model.v
+    for p_command in (P_OPEN, P_OPEN + 1.0):  # the one-step shortcut, then the loop
+        assert model.advance(math.nextafter(model.t, math.inf), p_command, P_UP) is True
+        assert model.x == x and model.v != v
+        v = model.v
+
+
+def test_closing_through_the_second_layer_of_a_fully_filled_chamber_leaves_it():
+    """No air (x_air = 0) and two layers, the second reaching the orifice at 10 mm: closing
+    from the collar draws the second layer back first, then the first ("layer_left" at
+    10 mm), each with its own damping, down to the seat."""
+    params = ValveParameters.reference().with_changes(x_air=0.0, n_layers=2,
+                                                      oil_thickness=0.01, rho_layer2=1500.0)
+    model = ValveModel(params)
+    model.advance(1.5, P_OPEN, P_UP)
+    assert model.x == params.x_stroke and model.counts.get("layer_reached") == 1
+    model.advance(2.5, P_AMB, P_UP)
+    assert model.x == 0.0 and model.counts.get("layer_left") == 1
+    t_left = model.event_time("layer_left")
+    assert model.event_time("full_stroke") < t_left < model.event_time("seated")
