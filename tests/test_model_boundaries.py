@@ -214,11 +214,15 @@ def test_a_poppet_at_its_terminal_speed_to_the_bit_goes_on_at_it():
     assert model.x == pytest.approx(state["x"] + 0.1 * v, rel=1e-12)
 
 
-def test_closing_through_a_liquid_that_cavitates_at_ambient_pressure():
+@pytest.mark.parametrize("c", [None, 0.5], ids=["the oil", "a thin liquid (c = 0.5)"])
+def test_closing_through_a_liquid_that_cavitates_at_ambient_pressure(c):
     """p_vapour = p_ambient: chamber 2 cannot be drawn below ambient at all, so the liquid
     exerts no suction on the way down (the poppet closes as through air), and nothing
-    bounds the speed at which the suction would act (no stable step to judge from it)."""
+    bounds the speed at which the suction would act (no stable step to judge from it);
+    for any liquid, however thin."""
     params = ValveParameters.reference().with_changes(p_vapour=1.0e5)
+    if c is not None:
+        params = params.with_changes(rho_oil=_density_for_damping(params, c))
     assert params.cavitation_force == 0.0
     model = ValveModel(params)
     model.advance(0.7, P_OPEN, P_UP)
