@@ -47,16 +47,24 @@ def stable_step(params, v, a0):
     return RK4_DISC_LIMIT / omega if omega > 0.0 else math.inf
 
 
-def attempts(monkeypatch, params, interval, until=0.05):
-    """Every step attempted (t, x, v, h, a0) opening under a held command of net force
-    DRIVE, in host intervals of ``interval`` s, until ``until`` s or x > 0.9 m."""
+def recorded_steps(monkeypatch):
+    """A list that receives every step attempted, (t, x, v, h, a0, the step's result),
+    from now on (``motion.rk4_embedded_step`` wrapped)."""
     record, step = [], motion.rk4_embedded_step
 
     def recorded(accel, t, x, v, h, a0):
-        record.append((t, x, v, h, a0))
-        return step(accel, t, x, v, h, a0)
+        result = step(accel, t, x, v, h, a0)
+        record.append((t, x, v, h, a0, result))
+        return result
 
     monkeypatch.setattr(motion, "rk4_embedded_step", recorded)
+    return record
+
+
+def attempts(monkeypatch, params, interval, until=0.05):
+    """Every step attempted (t, x, v, h, a0, result) opening under a held command of net force
+    DRIVE, in host intervals of ``interval`` s, until ``until`` s or x > 0.9 m."""
+    record = recorded_steps(monkeypatch)
     model = ValveModel(params)
     p_command = P_AMB + (DRIVE - model.driving_force(P_AMB, P_UP)) / params.A_piston
     t = 0.0
@@ -74,7 +82,7 @@ def test_the_case_is_one_where_the_stable_step_decides(monkeypatch):
     assert stable_step(THIN, v_term, 0.0) < THIN.h / 30
     model, record = attempts(monkeypatch, THIN, 1e-3)
     assert model.v == pytest.approx(v_term, rel=1e-6)
-    worst = max(h / stable_step(THIN, v, a0) for _, _, v, h, a0 in record)
+    worst = max(h / stable_step(THIN, v, a0) for _, _, v, h, a0, _ in record)
     assert worst == pytest.approx(MARGIN, rel=1e-9)  # the bound binds
 
 
@@ -87,7 +95,7 @@ def test_no_step_beyond_the_stable_step(monkeypatch, interval):
         interval = 0.985 * stable_step(THIN, math.sqrt((DRIVE - THIN.f) / THIN.c_oil), 0.0)
     model, record = attempts(monkeypatch, THIN, interval)
     assert model.x > 0.3 and len(record) > 100
-    for t, x, v, h, a0 in record:
+    for t, x, v, h, a0, _ in record:
         assert h <= MARGIN * stable_step(THIN, v, a0) * (1.0 + 1e-12), (t, x, v, h)
 
 
@@ -95,7 +103,7 @@ def test_the_stiff_case_settles_where_the_bound_on_omega_decides(monkeypatch):
     model, record = attempts(monkeypatch, STIFF, 1e-3, until=0.2)
     assert model.x == pytest.approx((DRIVE - STIFF.f) / STIFF.k, rel=1e-9)  # settled
     omega = math.sqrt(STIFF.k / STIFF.m)
-    complex_ = [h * omega for _, _, v, h, a0 in record
+    complex_ = [h * omega for _, _, v, h, a0, _ in record
                 if stable_step(STIFF, v, a0) == RK4_DISC_LIMIT / omega]
     assert len(complex_) > 100
     assert max(complex_) == pytest.approx(MARGIN * RK4_DISC_LIMIT, rel=1e-9)  # it binds
@@ -112,12 +120,12 @@ def test_no_step_beyond_the_stable_step_on_a_stiff_spring(monkeypatch, interval,
     assert len(record) > 100
     # settling about its equilibrium (quadratic damping fades slowly at small amplitude)
     assert model.x == pytest.approx((DRIVE - params.f) / params.k, rel=1e-2)
-    for t, x, v, h, a0 in record:
+    for t, x, v, h, a0, _ in record:
         assert h <= MARGIN * stable_step(params, v, a0) * (1.0 + 1e-12), (t, x, v, h)
 
 
 def _accepted(record):
-    """The attempts (t, x, v, h, result) the step control kept: those after which it went
+    """The attempts (t, x, v, h, a0, result) the step control kept: those after which it went
     on from another time (a rejected step is redone from the same t)."""
     return [a for a, b in zip(record, record[1:] + [None]) if b is None or b[0] != a[0]]
 
@@ -130,21 +138,14 @@ def test_every_step_kept_is_within_the_tolerance(monkeypatch, case):
     changes = {"reference opening and closing": {}, "2 mm orifice": {"d_orifice": 2e-3},
                "no oil": {"x_air": 1.0}}[case]
     params = ValveParameters.reference().with_changes(**changes)
-    record, step = [], motion.rk4_embedded_step
-
-    def recorded(accel, t, x, v, h, a0):
-        result = step(accel, t, x, v, h, a0)
-        record.append((t, x, v, h, result))
-        return result
-
-    monkeypatch.setattr(motion, "rk4_embedded_step", recorded)
+    record = recorded_steps(monkeypatch)
     model = ValveModel(params)
     for t_end, p_command in ((0.7, 30e5), (1.0, P_AMB)):
         model.advance(t_end, p_command, P_UP)
     kept, tol = _accepted(record), params.tolerance
     assert model.counts["seated"] == 1 and len(kept) > 5
     assert len(record) > len(kept)  # some steps were redone: the control works at its edge
-    for t, x, v, h, (x1, v1, _, err_x, err_v) in kept:
+    for t, x, v, h, _, (x1, v1, _, err_x, err_v) in kept:
         assert abs(err_x) <= tol * max(x, x1, params.x_floor), (t, h)
         assert abs(err_v) <= tol * max(abs(v), abs(v1), params.v_floor), (t, h)
 
@@ -174,14 +175,7 @@ def test_a_rejected_step_is_redone_by_the_controllers_rule(monkeypatch, params):
     """Every step redone (an attempt followed by another from the same time) has the
     length the rule gives: the settling poppet's steps are redone for the error and for
     the direction of x (its speed reverses within them); at tolerance 1e-6 hundreds."""
-    record, step = [], motion.rk4_embedded_step
-
-    def recorded(accel, t, x, v, h, a0):
-        result = step(accel, t, x, v, h, a0)
-        record.append((t, x, v, h, a0, result))
-        return result
-
-    monkeypatch.setattr(motion, "rk4_embedded_step", recorded)
+    record = recorded_steps(monkeypatch)
     model = ValveModel(params)
     p_command = P_AMB + (DRIVE - model.driving_force(P_AMB, P_UP)) / params.A_piston
     t = 0.0
@@ -212,14 +206,7 @@ def test_a_step_redone_below_the_floor_fails_the_call(monkeypatch):
     estimate (> 1), the state as it was: it does not stop the poppet (that is only for a
     step whose x moved against the motion)."""
     params = STIFF.with_changes(tolerance=1e-6, x_floor=1e-3, v_floor=1e-2)
-    record, step = [], motion.rk4_embedded_step
-
-    def recorded(accel, t, x, v, h, a0):
-        result = step(accel, t, x, v, h, a0)
-        record.append((t, x, v, h, a0, result))
-        return result
-
-    monkeypatch.setattr(motion, "rk4_embedded_step", recorded)
+    record = recorded_steps(monkeypatch)
     p_command = P_AMB + (DRIVE - ValveModel(params).driving_force(P_AMB, P_UP)) / params.A_piston
     model, interval = ValveModel(params), 1e-3
     for n in range(1, 51):
@@ -241,7 +228,7 @@ def test_a_step_redone_below_the_floor_fails_the_call(monkeypatch):
             break
     assert chosen is not None
     n, floor, (t, x, v, h, a0, (x1, v1, _, err_x, err_v)), redone = chosen
-    monkeypatch.setattr(motion, "rk4_embedded_step", step)
+    monkeypatch.undo()  # the step unwrapped again
     model = ValveModel(params)
     for k in range(1, n + 1):
         model.advance(k * interval, p_command, P_UP)
