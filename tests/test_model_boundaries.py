@@ -294,3 +294,4 @@ def test_closing_through_the_second_layer_of_a_fully_filled_chamber_leaves_it():
     assert model.x == 0.0 and model.counts.get("layer_left") == 1
     t_left = model.event_time("layer_left")
     assert model.event_time("full_stroke") < t_left < model.event_time("seated")
+    assert model.event_velocity("layer_left") < 0.0  # on its way down, as it left the layer
