@@ -41,6 +41,7 @@ import subprocess
 import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -207,31 +208,10 @@ def rerun_verdicts(work):
     return verdicts
 
 
-def rerun_survivors(work, jobs, statuses=None, tests=None, minutes=None):
-    """The mutants that ``work``'s mutmut run left (survived, reached by no test, or not
-    checked: a run stopped before it reached them) and that are not explained as
-    equivalent, each run against the tests as they are now: (results with theirs replaced
-    by "killed", "timeout" or "survived", seconds).
-
-    Not through ``mutmut run``: mutmut resets every verdict of the functions an edited test
-    file covers, and all of them when the test selection changes, so a new test file would
-    cost the whole run again, and it runs a mutant only against the staged selection. This
-    is mutmut's own mechanism instead, in a copy of its mutants (``rerun/``):
-    MUTANT_UNDER_TEST selects one, the subset runs up to its first failure, the files
-    written since the run first (``--ff`` order is not kept across copies). The modules
-    none of whose mutants runs are the code as it is now (a fix made since the run, which a
-    test now checks, would otherwise kill every mutant); those whose mutants run must be
-    as staged. Each verdict is appended to ``rerun.jsonl`` as it comes; a rerun stopped
-    part-way goes on from there if the code and the tests are the same."""
-    explained = equivalent()  # survivors explained as equivalent would only survive again
-    statuses = dict(statuses or results(work))  # those of the last (re)run
-    names = sorted((m for m, status in statuses.items()
-                    if status in ("survived", "no tests", "not checked")
-                    and (status == "not checked" or diff_of(work, m)[:3] not in explained)),
-                   key=lambda m: statuses[m] == "not checked")  # the survivors first
-    deadline = math.inf if minutes is None else time.perf_counter() + 60.0 * minutes
-    modules = {re.split(r"\.x(?:ǁ|_)", m)[0] for m in names}
-    copy = work.parent / "rerun"
+def _stage_rerun(work, modules):
+    """A fresh copy of ``work``'s mutants (``rerun-new/``) with the subset's test files as
+    they are now; the modules none of whose mutants runs (not in ``modules``) as they are
+    now too, those whose mutants run as staged (else SystemExit)."""
     fresh = work.parent / "rerun-new"
     if fresh.exists():
         shutil.rmtree(fresh)
@@ -240,30 +220,28 @@ def rerun_survivors(work, jobs, statuses=None, tests=None, minutes=None):
         relative = path.relative_to(ROOT / "fmu_src")
         if not (work / "src" / relative).is_file():
             continue  # not mutated (the tank's FMU, the build's helpers)
-        module = str(relative.with_suffix("")).replace("/", ".")
         if (work / "src" / relative).read_bytes() == path.read_bytes():
             continue
-        if module in modules:
+        if str(relative.with_suffix("")).replace("/", ".") in modules:
             raise SystemExit(f"{path} changed since it was staged: run --part mutmut")
         shutil.copy2(path, fresh / "src" / relative)  # no mutant of it runs: as it is now
     shutil.rmtree(fresh / "tests")
     (fresh / "tests").mkdir()
     for name in ("conftest.py",) + MUTATION_TESTS:
         shutil.copy2(ROOT / "tests" / name, fresh / "tests" / name)
-    staged = {path.name: path.read_bytes() for path in (work / "tests").glob("*.py")}
-    order = sorted(tests or MUTATION_TESTS, key=lambda name: staged.get(name) == (
-        ROOT / "tests" / name).read_bytes())  # new and edited files first
-    env = mutant_env()
+    return fresh
 
-    # a stopped rerun of the same code: its kills stand while its test files are as they
-    # were (tests added since can only kill more), the rest where the tests are the same
+
+def _verdicts_that_stand(progress, copy, fresh, order):
+    """{mutant: verdict} of a stopped rerun (``progress``, judged in ``copy``) that hold in
+    ``fresh``: all of them only if the code is the same; a kill while the killing test's
+    file is the same (tests added since can only kill more), a survivor only while every
+    test file is. ``progress`` is written back with those alone."""
     def same(relatives):
         return copy.exists() and all(
             (copy / r).is_file() and (copy / r).read_bytes() == (fresh / r).read_bytes()
             for r in relatives)
-    progress = work.parent / "rerun.jsonl"
-    done = {}
-    kept = []  # the verdicts that stand, written back: the copy they were judged in goes
+    done, kept = {}, []
     if same(p.relative_to(fresh) for p in (fresh / "src").rglob("*.py")) and progress.is_file():
         for line in progress.read_text(encoding="utf-8").splitlines():
             entry = json.loads(line)
@@ -275,9 +253,42 @@ def rerun_survivors(work, jobs, statuses=None, tests=None, minutes=None):
                 done[entry["mutant"]] = entry["status"]
                 kept.append(line + "\n")
     progress.write_text("".join(kept), encoding="utf-8")
+    return done
+
+
+def rerun_survivors(work, jobs, statuses=None, tests=None, minutes=None):
+    """The mutants that ``work``'s mutmut run left (survived, reached by no test, or not
+    checked: a run stopped before it reached them) and that are not explained as
+    equivalent, each run against the tests as they are now: (results with theirs replaced
+    by "killed", "timeout" or "survived", seconds).
+
+    Not through ``mutmut run``: mutmut resets every verdict of the functions an edited test
+    file covers, and all of them when the test selection changes, so a new test file would
+    cost the whole run again, and it runs a mutant only against the staged selection. This
+    is mutmut's own mechanism instead, in a copy of its mutants (``rerun/``, made by
+    ``_stage_rerun``), in forked children of ``mutant_worker.py``: one mutant at a time,
+    the tests that killed the latest mutants first, then the subset (its new and edited
+    files first), up to the first failure. Each verdict is appended to ``rerun.jsonl`` as it
+    comes; a rerun stopped part-way goes on from the verdicts that still hold
+    (``_verdicts_that_stand``). ``minutes`` bounds the time spent on mutants (the
+    survivors go first; the rest keep their status)."""
+    explained = equivalent()  # survivors explained as equivalent would only survive again
+    statuses = dict(statuses or results(work))  # those of the last (re)run
+    names = sorted((m for m, status in statuses.items()
+                    if status in ("survived", "no tests", "not checked")
+                    and (status == "not checked" or diff_of(work, m)[:3] not in explained)),
+                   key=lambda m: statuses[m] == "not checked")  # the survivors first
+    fresh = _stage_rerun(work, {re.split(r"\.x(?:ǁ|_)", m)[0] for m in names})
+    staged = {path.name: path.read_bytes() for path in (work / "tests").glob("*.py")}
+    order = sorted(tests or MUTATION_TESTS, key=lambda name: staged.get(name) == (
+        ROOT / "tests" / name).read_bytes())  # new and edited files first
+    env = mutant_env()
+    copy, progress = work.parent / "rerun", work.parent / "rerun.jsonl"
+    done = _verdicts_that_stand(progress, copy, fresh, order)
     if copy.exists():
         shutil.rmtree(copy)
     fresh.rename(copy)
+    deadline = math.inf
 
     killers, lock = [], threading.Lock()  # the tests that killed mutants, latest first
     clean_seconds = {}  # test id -> its time unmutated (setup, call and teardown)
@@ -340,7 +351,8 @@ def rerun_survivors(work, jobs, statuses=None, tests=None, minutes=None):
                          "mutmut, or rerun with --tests that do not depend on what changed\n"
                          + clean.stdout[-2000:])
     started = time.perf_counter()
-    from concurrent.futures import ThreadPoolExecutor
+    if minutes is not None:
+        deadline = started + 60.0 * minutes
     try:
         with ThreadPoolExecutor(max_workers=jobs) as pool:
             for mutant, status in pool.map(one, names):
@@ -462,7 +474,6 @@ def run_seeded(work, jobs):
         return bug.name, found, False
 
     outcome, reused = {}, []
-    from concurrent.futures import ThreadPoolExecutor
     with ThreadPoolExecutor(max_workers=jobs) as pool:  # bugs at once
         for name, found, kept in pool.map(one, SEEDED):
             outcome[name] = found

@@ -40,16 +40,13 @@ except Exception as _exc:
     SPECS, INPUT_SPECS, OUTPUT_SPECS, _DEFAULTS = {}, {}, {}, {}
 
 
-
 class FeedTank(FrontChannel, Fmi2Slave):
     """Ideal-gas tank of fixed volume, adiabatic discharge through A_eff (module docstring)."""
 
     author = "poppet-valve-fmu"
     description = ("Gas tank of fixed volume (ideal gas, adiabatic) emptying through an "
                    "effective flow area: the feed system's nitrogen tank")
-    log_categories = {
-        **STATUS_LOG_CATEGORIES,
-    }
+    log_categories = dict(STATUS_LOG_CATEGORIES)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
