@@ -902,26 +902,6 @@ def test_a_fully_filled_chamber_has_no_oil_switch_and_no_second_crack():
     assert model.last_opening == pytest.approx(fine.last_opening, rel=1e-6)
 
 
-def test_a_creep_at_the_crack_pressure_is_stopped_when_the_force_reverses():
-    """Found by the properties (issue 17): held at its crack pressure exactly, this design's
-    F_drive exceeds f by round-off and the poppet creeps at about 1e-15 m/s; vented, the
-    force reverses that speed within MIN_STEP. The step control halved its step down to
-    the floor and failed (StepSizeError); now the poppet stops where it is and closes."""
-    p = reference().with_changes(
-        m=2.0, k=4e4, d_orifice=0.00390625, rho_oil=400.0, p_vapour=0.0, f=1.0, x_c=0.0,
-        C_d=1.0, g=0.0, D_piston=0.09375, D_seat=0.109375, x_stroke=0.03125, D_stem=0.0,
-        x_air=0.0, h=2e-5)
-    crack = p.p_ambient + p.crack_pressure_gauge(P_UP)
-    model = ValveModel(p)
-    for i in range(1, 9):
-        model.advance(i * 2e-3, crack, P_UP)
-    assert names(model) == ["left_seat"] and 0.0 < model.x < 1e-16 and 0.0 < model.v < 1e-14
-    model.advance(0.018, P_AMB, P_UP)
-    assert names(model) == ["left_seat", "stopped", "seated"]
-    assert model.first["stopped"][0] == 0.016  # at once, where it was
-    assert (model.x, model.v, model.phase) == (0.0, 0.0, SEATED)
-
-
 def test_a_stop_that_rounds_onto_the_seat_is_a_seating():
     """Found by the properties (issue 17): without friction, held at its crack pressure,
     the poppet rocks on the seat at round-off amplitude, and a velocity zero located a few

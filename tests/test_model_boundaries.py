@@ -295,3 +295,191 @@ def test_closing_through_the_second_layer_of_a_fully_filled_chamber_leaves_it():
     t_left = model.event_time("layer_left")
     assert model.event_time("full_stroke") < t_left < model.event_time("seated")
     assert model.event_velocity("layer_left") < 0.0  # on its way down, as it left the layer
+
+
+# A start from rest taken back within its first step. No spring, friction, weight or
+# upstream force, and no liquid within the stroke: the acceleration is the command's force
+# over m alone (Eq. 14 with k = c = f = 0), and commands 2^16 Pa, -2^14 Pa, 0 and -2^16 Pa
+# from ambient give accelerations A, -A/4, 0 and -A exactly (scaling by a power of 2 is
+# exact), so RK4's weighted sums of them cancel to the bit.
+_LIFT, _PULL_BACK = 65536.0, -16384.0
+
+
+def _taken_back(t0, step, rise=None):
+    """A command history from t0: lifting at t0 only, pulling back by a quarter of that
+    until 3/8 of ``step``, neutral until 7/8 of it, then venting the piston by the lift
+    (and lifting again from ``rise``). A first step of ``step`` from the crack at t0 ends
+    at speed 0 exactly: (A + 4 * 0 - A) / 6; its half step too: (A - 4 A/4 + 0) / 6, with
+    x = A step^2 / 48 > 0 there."""
+    def p_command(t):
+        if t <= t0:
+            return P_AMB + _LIFT
+        if t <= t0 + 0.375 * step:
+            return P_AMB + _PULL_BACK
+        if t <= t0 + 0.875 * step:
+            return P_AMB
+        if rise is not None and t >= rise:
+            return P_AMB + _LIFT
+        return P_AMB - _LIFT
+    return p_command
+
+
+def _frictionless(**changes):
+    return ValveParameters.reference().with_changes(x_air=1.0, k=0.0, x_c=0.0, f=0.0,
+                                                    g=0.0, **changes)
+
+
+def test_a_start_from_rest_that_ends_its_first_step_at_rest_never_left_the_seat():
+    """A crack at t0 whose force falls away within the first step so that the step (and
+    its half) end at speed 0 exactly: the poppet did not get off the seat. It is seated
+    again at t0 (at speed 0), at rest at the seat, and the call reports the two events as
+    a change (x, v and the direction end as they began)."""
+    params = _frictionless()
+    h, t0 = params.h, 0.25
+    model = ValveModel(params)
+    model.advance(t0, P_AMB, P_AMB)
+    assert model.advance(t0 + 2.0 * h, _taken_back(t0, h), P_AMB) is True
+    assert list(model.events) == [(t0, "left_seat", 0.0), (t0, "seated", 0.0)]
+    assert (model.t, model.x, model.v, model.direction) == (t0 + 2.0 * h, 0.0, 0.0, 0)
+    assert model.step_counts == [1, 0, 0, 0, 0]  # the one step, its error 0: exact
+
+
+def test_a_poppet_taken_back_to_the_seat_cracks_again_later_in_the_same_call():
+    """After a start taken back within its first step (the history above), the rest of the
+    call goes on at rest: the second lift, 2.5 steps later, cracks it again there."""
+    params = _frictionless()
+    h, t0 = params.h, 0.25
+    model = ValveModel(params)
+    model.advance(t0, P_AMB, P_AMB)
+    model.advance(t0 + 6.0 * h, _taken_back(t0, h, rise=t0 + 2.5 * h), P_AMB)
+    (t_crack, name, v_crack), = [e for e in model.events if e[0] > t0]
+    assert name == "left_seat" and v_crack == 0.0
+    assert t0 + 2.5 * h <= t_crack <= t0 + 2.5 * h + 1e-12
+    assert model.direction == 1 and model.x > 0.0
+
+
+def test_a_start_from_the_collar_that_ends_its_first_step_at_rest_stays_there():
+    """The same at the collar, the history mirrored (commands of the opposite sign from a
+    command that holds the poppet at the collar): it left the collar and is back at it at
+    once (full_stroke at the same instant, speed 0)."""
+    params = _frictionless()
+    h = params.h
+    model = ValveModel(params)
+    model.advance(0.25, P_AMB + _LIFT, P_AMB)  # to the collar, held there
+    assert (model.x, model.direction) == (params.x_stroke, 0)
+    t0, n = model.t, len(model.events)
+    lift = _taken_back(t0, h)
+    mirrored = lambda t: 2.0 * P_AMB - lift(t)  # noqa: E731
+    assert model.advance(t0 + 2.0 * h, mirrored, P_AMB) is True
+    assert list(model.events)[n:] == [(t0, "left_full_stroke", 0.0), (t0, "full_stroke", 0.0)]
+    assert (model.x, model.v, model.direction) == (params.x_stroke, 0.0, 0)
+
+
+def test_a_start_whose_first_step_reverses_but_not_its_half_goes_on_from_the_half():
+    """A lift until 5/8 of the first step, then a pull of six times it: the step ends
+    reversed (speed (5 A - 6 A) h / 6 < 0), its half step still rising (A h / 2, a few
+    mm/s): the poppet goes on from the half step, stops mid-stroke and falls back onto the
+    seat at a speed, all after t0 + h/2 (with the error control at its loosest, so that
+    the first step is h)."""
+    params = _frictionless()
+    h, t0 = params.h, 0.25
+
+    asked = []
+
+    def p_command(t):
+        asked.append(t)
+        return P_AMB + 16384.0 if t <= t0 + 0.625 * h else P_AMB - 98304.0
+
+    model = ValveModel(params, tolerance=1e-2)
+    model.advance(t0, P_AMB, P_AMB)
+    model.advance(t0 + 4.0 * h, p_command, P_AMB)
+    (t_crack, *_), (t_stop, stop, _), (t_seat, seat, v_seat) = model.events
+    assert (t_crack, stop, seat) == (t0, "stopped", "seated")
+    assert t0 + 0.625 * h < t_stop < t_seat < t0 + 4.0 * h and v_seat < 0.0
+    assert min(asked) == t0 and max(asked) <= t0 + 4.0 * h  # never before the call's time
+    assert (model.x, model.v, model.direction) == (0.0, 0.0, 0)
+
+
+def _moving(params, x, v):
+    """A model at t = 0 in motion at x (m) with speed v (m/s), its next step h."""
+    model = ValveModel(params)
+    model.set_state(dict(model.get_state(), x=x, v=v, direction=1 if v > 0 else -1,
+                         x_max=x))
+    return model
+
+
+def test_a_step_that_ends_at_speed_zero_exactly_is_a_stop_where_it_ends():
+    """Rising under a constant deceleration A (no spring, friction or liquid) at the speed
+    that one RK4 step of 1 ms takes to zero to the bit, -(A + 2 (A + A) + A) h / 6 (Eq. 16
+    with every stage at A): the call ends on the stop, at rest where the step ended."""
+    params = _frictionless()
+    p_command, s = P_AMB - _LIFT, 1e-3
+    a = ValveModel(params).driving_force(p_command, P_AMB) * (1.0 / params.m)
+    v0 = -(a + 2.0 * (a + a) + a) * s / 6.0
+    assert 0.0 < v0 < 0.1
+    model = _moving(params, 0.01, v0)
+    model.advance(s, p_command, P_AMB)
+    (t_stop, name, v_stop), = model.events
+    assert (t_stop, name, v_stop) == (s, "stopped", 0.0)
+    assert (model.v, model.direction) == (0.0, 0)
+    assert model.x == pytest.approx(0.01 + 0.5 * v0 * s, rel=1e-12)  # v0 s / 2, exact RK4
+
+
+def test_a_poppet_reversed_within_a_step_from_a_round_speed_stops_where_its_speed_is_zero():
+    """Rising at 1 m/s exactly (a round number, no special case) under the upstream
+    pressure's constant deceleration: the step that reverses it stops it mid-stroke at
+    x + v^2 / (2 |a|) (RK4 is exact on constant acceleration), not at a boundary."""
+    params = _frictionless()
+    model = _moving(params, 0.01, 1.0)
+    a = model.driving_force(P_AMB, P_UP) / params.m
+    assert -1e4 < a < -500.0  # stopped within a step (h = 2 ms)
+    model.advance(params.h, P_AMB, P_UP)
+    t_stop, name, v_stop = model.events[0]
+    assert name == "stopped" and abs(v_stop) < 1e-9
+    assert t_stop == pytest.approx(1.0 / -a, rel=1e-9)
+    assert model.x_max == pytest.approx(0.01 + 1.0 / (2.0 * -a), rel=1e-9)
+    assert "full_stroke" not in model.counts
+
+
+def _creeping():
+    """Found by the properties (issue 17): a design held at its crack pressure exactly,
+    whose F_drive exceeds f by round-off: 8 calls of 2 ms leave it creeping at about
+    1e-15 m/s (from tests/test_model.py). Returns the parameters, the model, the crack
+    pressure (Pa absolute)."""
+    p = ValveParameters.reference().with_changes(
+        m=2.0, k=4e4, d_orifice=0.00390625, rho_oil=400.0, p_vapour=0.0, f=1.0, x_c=0.0,
+        C_d=1.0, g=0.0, D_piston=0.09375, D_seat=0.109375, x_stroke=0.03125, D_stem=0.0,
+        x_air=0.0, h=2e-5)
+    crack = p.p_ambient + p.crack_pressure_gauge(P_UP)
+    model = ValveModel(p)
+    for i in range(1, 9):
+        model.advance(i * 2e-3, crack, P_UP)
+    assert [name for _, name, _ in model.events] == ["left_seat"]
+    assert 0.0 < model.x < 1e-16 and 0.0 < model.v < 1e-14
+    return p, model, crack
+
+
+def test_a_creep_at_the_crack_pressure_is_stopped_when_the_force_reverses():
+    """Vented, the force reverses the creep within MIN_STEP. The step control halved its
+    step down to the floor and failed (StepSizeError); now the poppet stops where it is
+    and closes."""
+    _, model, _ = _creeping()
+    model.advance(0.018, P_AMB, P_UP)
+    assert [name for _, name, _ in model.events] == ["left_seat", "stopped", "seated"]
+    assert model.first["stopped"][0] == 0.016  # at once, where it was
+    assert (model.x, model.v, model.phase) == (0.0, 0.0, motion.SEATED)
+
+
+def test_a_creep_reversed_by_a_force_within_the_friction_stops_where_it_is():
+    """The creep, then a command 0.5 f / A_piston below the crack pressure: the net force
+    reverses the creep within MIN_STEP, and friction then holds the poppet. It stops at
+    once, exactly where it was, and the stop records the creep's speed as the speed just
+    before it."""
+    p, model, crack = _creeping()
+    x_creep, v_creep = model.x, model.v
+    hold = crack - 0.5 * p.f / p.A_piston
+    assert 0.0 < model.driving_force(hold, P_UP) - p.k * x_creep < p.f
+    model.advance(0.018, hold, P_UP)
+    assert [name for _, name, _ in model.events] == ["left_seat", "stopped"]
+    assert model.first["stopped"] == (0.016, v_creep)
+    assert (model.x, model.v, model.direction) == (x_creep, 0.0, 0)
