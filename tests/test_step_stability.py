@@ -199,6 +199,106 @@ def test_a_rejected_step_is_redone_by_the_controllers_rule(monkeypatch, params):
     assert checked > 0
 
 
+@pytest.mark.parametrize("tolerance", [1e-4, 1e-2])
+def test_a_step_a_rising_force_takes_beyond_its_stable_step_is_redone_within_it(
+        monkeypatch, tolerance):
+    """The thin liquid at its terminal speed (10 m/s) when a command history quadruples the
+    net force (at t = 20 ms, within a step: no new set-up there): the speed rises towards
+    20 m/s within the step, beyond the speed its start was judged at, so that the step
+    exceeds the stable step of its end state. Such a step is redone at 0.97 of that stable
+    step (not below 0.2 of it), by the rule written out, and every other redone step too."""
+    params = THIN.with_changes(tolerance=tolerance)
+    record = recorded_steps(monkeypatch)
+    model = ValveModel(params)
+    pressures = [P_AMB + (n * DRIVE - model.driving_force(P_AMB, P_UP)) / params.A_piston
+                 for n in (1.0, 4.0)]
+    model.advance(0.03, lambda t: pressures[t >= 0.02], P_UP)
+    assert model.v == pytest.approx(math.sqrt((4.0 * DRIVE - params.f) / params.c_oil),
+                                    rel=1e-6)  # at its new terminal speed
+    redone = [(a, b) for a, b in zip(record, record[1:]) if b[0] == a[0]]
+    assert model.step_counts[motion.REJECTED] == len(redone)
+    beyond = [a for a, _ in redone if a[3] > stable_step(params, abs(a[5][1]), 0.0)]
+    assert beyond and all(a[0] < 0.02 < a[0] + a[3] for a in beyond)  # the step of the rise
+    for (t, x, v, h, a0, result), following in redone:
+        assert following[3] == pytest.approx(_redo_rule(params, x, v, h, a0, result),
+                                             rel=1e-12), (t, x, v, h)
+    for t, x, v, h, a0, _ in record:  # and every step within the bound at its start
+        assert h <= MARGIN * stable_step(params, v, a0) * (1.0 + 1e-12), (t, x, v, h)
+
+
+#: The thin liquid with the error control at its loosest (tolerance 1e-2, the floors at
+#: their largest), so that only the stable step limits a step.
+LOOSE = THIN.with_changes(tolerance=1e-2, x_floor=1.0, v_floor=100.0)
+
+
+def _net_acceleration(params, net, v):
+    """dv/dt (m/s2) rising at v under a net force ``net`` (N, the friction included):
+    Eq. (14) with k = 0, written out."""
+    return (net - params.f - params.c_oil * v * v) / params.m
+
+
+def _calls(monkeypatch, params, net, intervals, last_call):
+    """Every step attempted opening under a held command of net force ``net`` (N): host
+    calls of ``intervals`` (s), then one of ``last_call(model, a0)`` s, a0 the acceleration
+    where the calls before it ended."""
+    record = recorded_steps(monkeypatch)
+    model = ValveModel(params)
+    p_command = P_AMB + (net - model.driving_force(P_AMB, P_UP)) / params.A_piston
+    for interval in intervals:
+        model.advance(model.t + interval, p_command, P_UP)
+    assert model.direction == 1 and 0.0 < model.x < 0.5
+    interval = last_call(model, _net_acceleration(params, net, model.v))
+    model.advance(model.t + interval, p_command, P_UP)
+    return record
+
+
+def test_a_step_while_slower_than_the_drift_speed_is_within_the_stable_step_there(
+        monkeypatch):
+    """A weak force (a terminal speed of 0.5 m/s) in the loosely controlled thin liquid:
+    the first step after the crack, sized for its transient, would be longer than the
+    stable step at the drift speed sqrt(|F| / c), and a poppet accelerating from rest is
+    slower than that speed for its first few ms. A 0.5 ms call, then one a little longer
+    than the stable step there but within the proposal (so that the one-step shortcut
+    could take it): no step beyond 0.97 of the stable step at the drift speed."""
+    net = LOOSE.f + LOOSE.c_oil * 0.5 ** 2
+
+    def last_call(model, a0):
+        cap = MARGIN * stable_step(LOOSE, model.v, a0)
+        assert math.sqrt(a0 * LOOSE.m / LOOSE.c_oil) > 2.0 * model.v  # well below drift
+        assert 1.02 * cap < min(model.step, LOOSE.h)  # the proposal exceeds the bound
+        return 1.01 * cap
+
+    record = _calls(monkeypatch, LOOSE, net, [5e-4], last_call)
+    assert len(record) > 2
+    for t, x, v, h, a0, _ in record:
+        assert h <= MARGIN * stable_step(LOOSE, v, a0) * (1.0 + 1e-12), (t, x, v, h)
+
+
+def test_a_step_kept_is_within_the_stable_step_at_its_end(monkeypatch):
+    """A terminal speed of 2.8 m/s in the loosely controlled thin liquid: two calls (0.7
+    and 0.2 of its time scale tau = m / (c v_term)) end at 0.72 of it, above the drift
+    speed, where the stable step is judged at |v|; a third call as long as the step the
+    control may take there (0.97 of that stable step, within the proposal): within it the
+    speed rises to about 0.94 of the terminal speed, whose stable step is shorter than the
+    call. No step is kept beyond the stable step of its end state."""
+    net = 5.0
+    v_term = math.sqrt((net - LOOSE.f) / LOOSE.c_oil)
+    tau = LOOSE.m / (LOOSE.c_oil * v_term)  # v = v_term tanh(t / tau) from rest
+
+    def last_call(model, a0):
+        interval = min(model.step, LOOSE.h, MARGIN * stable_step(LOOSE, model.v, a0))
+        assert model.v > math.sqrt(a0 * LOOSE.m / LOOSE.c_oil)  # judged at |v|
+        v_end = v_term * math.tanh(math.atanh(model.v / v_term) + interval / tau)
+        assert interval > 1.2 * stable_step(LOOSE, v_end, 0.0)  # beyond the end's bound
+        return interval
+
+    record = _calls(monkeypatch, LOOSE, net, [0.7 * tau, 0.2 * tau], last_call)
+    kept = _accepted(record)
+    assert len(kept) > 2
+    for t, x, v, h, a0, (x1, v1, *_) in kept:
+        assert h <= stable_step(LOOSE, abs(v1), 0.0) * (1.0 + 1e-12), (t, x, v, h, v1)
+
+
 def test_a_step_redone_below_the_floor_fails_the_call(monkeypatch):
     """Where a step redone for its error would be shorter than the floor (MIN_STEP, set for
     one call of the tight stiff run just above a step that call redoes for its error, and
