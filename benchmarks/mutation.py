@@ -29,6 +29,8 @@ how far it got. A stopped ``mutmut run`` resumes where it stopped when started a
 and the mutants it did not reach) against the tests as they are now, through
 ``mutant_worker.py`` (mutmut's own MUTANT_UNDER_TEST, in forked children); ``--minutes``
 bounds it, and ``--part fold`` takes in the verdicts of one that was stopped.
+``--part differential --mutants NAME...`` compares survivors with the original on random
+runs of the model (``mutant_differential.py``), for those no test kills.
 """
 
 import argparse
@@ -376,6 +378,27 @@ KILLERS_FIRST = 8
 MUTANT_TEST_TIMEOUT = 40
 
 
+def differential(work, mutants, runs):
+    """Each of ``mutants`` (mutmut's names) against the original on ``runs`` random runs of
+    the model (``mutant_differential.py``), in the mutants' copy the last rerun staged:
+    {mutant: the seeds of the runs whose end differs}. For a survivor no test kills: a run
+    where it differs is the start of a test; none is evidence, not a proof, of equivalence."""
+    copy = work / "rerun"
+    if not copy.is_dir():
+        raise SystemExit(f"{copy} is missing: run --part rerun first")
+
+    def ends(mutant):  # empty: the original
+        done = subprocess.run(
+            [sys.executable, str(ROOT / "benchmarks" / "mutant_differential.py"), str(runs),
+             "0"], cwd=copy, env=dict(mutant_env(), MUTANT_UNDER_TEST=mutant), check=True,
+            capture_output=True, text=True)
+        return json.loads(done.stdout)
+
+    original = ends("")
+    return {mutant: [seed for (seed, end), (_, other) in zip(original, ends(mutant))
+                     if end != other] for mutant in mutants}
+
+
 def mutant_env():
     """The environment of a mutant's tests: mutation mode (tests/conftest.py), the per-test
     time limit, not CI (whose rule that a skip fails does not apply to a subset), and the
@@ -577,7 +600,7 @@ def main(argv=None):
     parser.add_argument("--jobs", type=int, default=2,
                         help="mutants (or seeded bugs) tested at once (default %(default)s)")
     parser.add_argument("--part", choices=("mutmut", "rerun", "fold", "collect", "seeded",
-                                           "both", "document"),
+                                           "both", "document", "differential"),
                         default="both",
                         help="which part to run (rerun: the mutants the last mutmut run did "
                              "not kill, with the tests as they are now; collect: only read "
@@ -596,6 +619,13 @@ def main(argv=None):
                         help="with --part rerun: only these of the subset's files (names in "
                              "tests/), e.g. when code outside the mutants changed since the "
                              "run; they must pass on the staged code")
+    parser.add_argument("--mutants", nargs="+", default=(), metavar="NAME",
+                        help="with --part differential: the mutants (mutmut's names, or "
+                             "their ends after the last dot) to compare with the original "
+                             "on random runs; nothing is written")
+    parser.add_argument("--runs", type=int, default=20000,
+                        help="with --part differential: how many random runs (default "
+                             "%(default)s, seeded: the same every time)")
     parser.add_argument("--note", default=None,
                         help="with --part collect: how that run went, for the document")
     parser.add_argument("--work", type=Path, default=ROOT / "build" / "mutation",
@@ -604,6 +634,20 @@ def main(argv=None):
     args.work = args.work.resolve()  # the tests run in copies, with their own cwd
     args.work.mkdir(parents=True, exist_ok=True)
     data_file = args.work / "data.json"
+    if args.part == "differential":
+        known = (json.loads(data_file.read_text())["mutmut"]["statuses"]
+                 if data_file.is_file() else {})
+        names = []
+        for given in args.mutants:  # a whole name, or its end after the last dot or ǁ
+            found = [n for n in known if n == given or re.split(r"[.ǁ]", n)[-1] == given]
+            if len(found) != 1:
+                raise SystemExit(f"{given}: {len(found)} mutants of that name in {data_file}")
+            names += found
+        differ = differential(args.work, names, args.runs)
+        for name, seeds in differ.items():
+            print(f"{name}: {len(seeds)} of {args.runs} random runs end differently"
+                  + (f" (seeds {seeds[:10]})" if seeds else ""))
+        return 1 if any(differ.values()) else 0
     data = json.loads(data_file.read_text()) if data_file.is_file() else {}
     mine = {}
     if args.part in ("mutmut", "rerun", "fold", "collect", "both"):
