@@ -142,6 +142,17 @@ def _stable_step(c, speed, two_c_inv_m, top_speed, two_omega, omega_step):
     return omega_step
 
 
+def _judged_speed(c, speed, a0, m_per_c):
+    """The speed (m/s) a step's stability is judged at (``ValveModel._integrate``): the
+    larger of |v| (``speed``) and the drift speed sqrt(|F| / c) = sqrt(|a0| m / c) the net
+    force drives the poppet towards; |v| where no liquid damps (c = 0)."""
+    if c > 0.0:
+        drift = math.sqrt((a0 if a0 > 0.0 else -a0) * m_per_c)
+        if drift > speed:
+            return drift
+    return speed
+
+
 def _error(x, x1, speed, speed1, err_x, err_v, tol, x_floor, v_floor):
     """A step's error estimate over the error allowed, tolerance max(|x|, x_floor) in x and
     tolerance max(|v|, v_floor) in v at either end (x >= 0; ``speed`` = |v| in motion):
@@ -561,20 +572,18 @@ class ValveModel:
         """``_integrate``'s first step when it is its only one: in motion under the same
         held pressures as the last call, which ended in motion, the interval within the
         step the loop would take, the step accepted and ending on no event. The loop's
-        arithmetic in the loop's order (``_stable_step``, ``_error`` and
-        ``integrator.step_factor`` written out), so the result is the loop's to the bit
-        (tests/test_model.py); None where the loop has more to do."""
+        arithmetic in the loop's order (its stable steps from the same ``_judged_speed`` and
+        ``_stable_step``; ``_error`` and ``integrator.step_factor`` written out), so the
+        result is the loop's to the bit (tests/test_model.py); None where the loop has more
+        to do."""
         a0, setup = carry
         n, c, bound, _, accel, two_c_inv_m, top_speed, m_per_c = setup
         h, tol, x_floor, v_floor, two_omega, omega_step = self._control
         t, x, v, d, proposal = self.t, self.x, self.v, self.direction, self.step
         step, first = t_end - t, (proposal if proposal < h else h)
-        speed, stable, end_stable = v * d, omega_step, omega_step
-        if c > 0.0:  # _stable_step at the larger of |v| and sqrt(|F| / c)
-            drift = math.sqrt((a0 if a0 > 0.0 else -a0) * m_per_c)
-            beta = two_c_inv_m * min(drift if drift > speed else speed, top_speed)
-            if beta >= two_omega and beta > 0.0:
-                stable = RK4_REAL_LIMIT / beta
+        speed = v * d
+        stable = _stable_step(c, _judged_speed(c, speed, a0, m_per_c), two_c_inv_m, top_speed,
+                              two_omega, omega_step)
         if first > STABILITY_MARGIN * stable:
             first = STABILITY_MARGIN * stable
         if not (0.0 < step and (step <= first or step - first <= 1e-12 * max(1.0, t_end))):
@@ -586,10 +595,7 @@ class ValveModel:
         err_v = abs(err_v) / (tol * (scale if scale > v_floor else v_floor))
         if not err_v <= err:
             err = err_v
-        if c > 0.0:  # _stable_step at the end
-            beta = two_c_inv_m * (speed1 if speed1 < top_speed else top_speed)
-            if beta >= two_omega and beta > 0.0:
-                end_stable = RK4_REAL_LIMIT / beta
+        end_stable = _stable_step(c, speed1, two_c_inv_m, top_speed, two_omega, omega_step)
         if not (err <= 1.0 and (x1 - x) * d >= 0.0 and (x1 - bound) * d < 0.0
                 and speed1 > 0.0 and step <= end_stable):
             return None
@@ -690,7 +696,7 @@ class ValveModel:
                     # a step that starts a transient (after an event or a change of the
                     # force): on e' = -beta e the estimate is z^4 (1 + z/2) / 72 |e|,
                     # z = h beta, with e = |a| / beta the velocity the transient relaxes
-                    speed = max(abs(v), math.sqrt(abs(a0) * m_per_c))
+                    speed = _judged_speed(c, v * d, a0, m_per_c)
                     beta = two_c_inv_m * min(speed, top_speed)
                     if beta > 0.0 and a0 != 0.0:
                         q = 72.0 * tol * max(abs(v), v_floor) * beta / abs(a0)
@@ -702,12 +708,8 @@ class ValveModel:
                             proposal = first
 
             step = proposal if proposal < h else h
-            speed = v * d  # |v|
-            if c > 0.0:  # judged at the larger of |v| and sqrt(|F| / c)
-                drift = math.sqrt((a0 if a0 > 0.0 else -a0) * m_per_c)
-                if drift > speed:
-                    speed = drift
-            stable = _stable_step(c, speed, two_c_inv_m, top_speed, two_omega, omega_step)
+            stable = _stable_step(c, _judged_speed(c, v * d, a0, m_per_c), two_c_inv_m,
+                                  top_speed, two_omega, omega_step)
             if step > STABILITY_MARGIN * stable:
                 step = STABILITY_MARGIN * stable
             cut = remaining - step <= sliver  # the last step of the interval: ends on t_end
