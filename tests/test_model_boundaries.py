@@ -9,6 +9,7 @@ import pytest
 
 import valve_model.motion as motion
 from valve_model import ValveModel, ValveParameters
+from valve_model.integrator import rk4_step
 
 P_AMB = 1.0e5        # Pa absolute
 P_UP = 5.0e5         # Pa absolute
@@ -212,6 +213,9 @@ def test_a_poppet_at_its_terminal_speed_to_the_bit_goes_on_at_it():
     assert model.advance(state["t"] + 0.1, p_command, P_UP) is True  # x moved, v did not
     assert model.v == v and model.direction == 1
     assert model.x == pytest.approx(state["x"] + 0.1 * v, rel=1e-12)
+    x = model.x  # and a call of one step (the shortcut's): x moves on, v does not
+    assert model.advance(model.t + 1e-4, p_command, P_UP) is True
+    assert model.v == v and model.x == pytest.approx(x + 1e-4 * v, rel=1e-9)
 
 
 @pytest.mark.parametrize("c", [None, 0.5], ids=["the oil", "a thin liquid (c = 0.5)"])
@@ -325,8 +329,8 @@ def _taken_back(t0, step, rise=None):
 
 
 def _frictionless(**changes):
-    return ValveParameters.reference().with_changes(x_air=1.0, k=0.0, x_c=0.0, f=0.0,
-                                                    g=0.0, **changes)
+    return ValveParameters.reference().with_changes(**{
+        "x_air": 1.0, "k": 0.0, "x_c": 0.0, "f": 0.0, "g": 0.0, **changes})
 
 
 def test_a_start_from_rest_that_ends_its_first_step_at_rest_never_left_the_seat():
@@ -425,6 +429,34 @@ def test_a_step_that_ends_at_speed_zero_exactly_is_a_stop_where_it_ends():
     assert model.x == pytest.approx(0.01 + 0.5 * v0 * s, rel=1e-12)  # v0 s / 2, exact RK4
 
 
+def test_a_call_of_one_step_that_ends_at_speed_zero_exactly_is_a_stop():
+    """The same through the one-step shortcut: a first call of 0.1 ms in motion under the
+    constant deceleration, then a call whose one step ends at speed 0 to the bit (its end
+    found by trying the floats near -6 v / (A + 2 (A + A) + A) from there)."""
+    params = _frictionless()
+    p_command = P_AMB - _LIFT
+    a = ValveModel(params).driving_force(p_command, P_AMB) * (1.0 / params.m)
+    total = a + 2.0 * (a + a) + a
+    for start in (1e-4, 1.01e-4, 1.02e-4, 1.03e-4):  # a few starts: the floats near it
+        model = _moving(params, 0.01, 0.035)
+        model.advance(start, p_command, P_AMB)
+        t, v = model.t, model.v
+        t_end = t - 6.0 * v / total
+        for _ in range(64):
+            speed = v + total * (t_end - t) / 6.0  # Eq. (16), as the step computes it
+            if speed == 0.0:
+                break
+            t_end = math.nextafter(t_end, math.inf if speed > 0.0 else 0.0)
+        if speed == 0.0:
+            break
+    assert speed == 0.0 and model.direction == 1 and not model.events
+    assert t_end - t < min(model.step, params.h)  # within the proposal: one step
+    model.advance(t_end, p_command, P_AMB)
+    (t_stop, name, v_stop), = model.events
+    assert (t_stop, name, v_stop) == (t_end, "stopped", 0.0)
+    assert (model.v, model.direction) == (0.0, 0)
+
+
 def test_a_poppet_reversed_within_a_step_from_a_round_speed_stops_where_its_speed_is_zero():
     """Rising at 1 m/s exactly (a round number, no special case) under the upstream
     pressure's constant deceleration: the step that reverses it stops it mid-stroke at
@@ -483,3 +515,31 @@ def test_a_creep_reversed_by_a_force_within_the_friction_stops_where_it_is():
     assert [name for _, name, _ in model.events] == ["left_seat", "stopped"]
     assert model.first["stopped"] == (0.016, v_creep)
     assert (model.x, model.v, model.direction) == (x_creep, 0.0, 0)
+
+
+def test_a_call_of_one_step_that_ends_exactly_on_the_oil_level_is_the_oils_arrival():
+    """No spring or friction, the oil 15 mm up, a constant lift: a call of one step (the
+    shortcut's) whose end lands on the oil's level to the bit (found by trying the floats
+    of its end near where RK4's step reaches it) is the oil's arrival there, with its
+    velocity reset, as a step that crosses the level is."""
+    params = _frictionless(x_air=0.015)
+    p_command = P_AMB + _LIFT
+    a = ValveModel(params).driving_force(p_command, P_AMB) * (1.0 / params.m)
+    for start in (0.025, 0.0251, 0.0252, 0.0253, 0.0254, 0.0255):
+        model = ValveModel(params)
+        model.advance(start, p_command, P_AMB)
+        t, x, v = model.t, model.x, model.v
+        t_end = t + (math.sqrt(v * v + 2.0 * a * (0.015 - x)) - v) / a
+        for _ in range(64):
+            x1 = rk4_step(lambda *_: a, t, x, v, t_end - t)[0]
+            if x1 == 0.015:
+                break
+            t_end = math.nextafter(t_end, math.inf if x1 < 0.015 else 0.0)
+        if x1 == 0.015 and t_end - t < min(model.step, params.h):
+            break
+    assert x1 == 0.015 and t_end - t < min(model.step, params.h) and model.x < 0.015
+    assert [name for _, name, _ in model.events] == ["left_seat"]
+    model.advance(t_end, p_command, P_AMB)
+    t_oil, name, v_oil = model.events[-1]
+    assert (t_oil, name) == (t_end, "oil_reached") and v_oil > 0.0
+    assert (model.x, model.v, model.direction) == (0.015, 0.0, 0)

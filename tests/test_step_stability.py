@@ -11,6 +11,7 @@ one-step shortcut (host intervals within a step). And every step kept is within 
 tolerance, by the error measure written out here. Fast: no FMU."""
 
 import math
+import random
 
 import pytest
 
@@ -131,17 +132,25 @@ def _accepted(record):
 
 
 @pytest.mark.parametrize("case", ["reference opening and closing", "2 mm orifice", "no oil"])
-def test_every_step_kept_is_within_the_tolerance(monkeypatch, case):
+@pytest.mark.parametrize("interval", [None, 1e-4, "proposal"], ids=[
+    "one call each", "host calls of 0.1 ms", "host calls of the proposal"])
+def test_every_step_kept_is_within_the_tolerance(monkeypatch, case, interval):
     """A step is accepted only if its error estimate is within the tolerance: |err_x| <=
     tol max(|x|, |x1|, x_floor) and |err_v| <= tol max(|v|, |v1|, v_floor) (the error
-    measure written out here), through the air, the oil and the closing."""
+    measure written out here), through the air, the oil and the closing; in one call for
+    the opening and one for the closing (the loop), or in host calls of one step each (the
+    shortcut's): of 0.1 ms, or each as long as the step the model proposes next, where
+    some steps exceed the tolerance and must be redone."""
     changes = {"reference opening and closing": {}, "2 mm orifice": {"d_orifice": 2e-3},
                "no oil": {"x_air": 1.0}}[case]
     params = ValveParameters.reference().with_changes(**changes)
     record = recorded_steps(monkeypatch)
     model = ValveModel(params)
     for t_end, p_command in ((0.7, 30e5), (1.0, P_AMB)):
-        model.advance(t_end, p_command, P_UP)
+        while model.t < t_end:
+            end = t_end if interval is None else model.t + (
+                interval if interval != "proposal" else min(model.step, params.h))
+            model.advance(min(end, t_end), p_command, P_UP)
     kept, tol = _accepted(record), params.tolerance
     assert model.counts["seated"] == 1 and len(kept) > 5
     assert len(record) > len(kept)  # some steps were redone: the control works at its edge
@@ -297,6 +306,39 @@ def test_a_step_kept_is_within_the_stable_step_at_its_end(monkeypatch):
     assert len(kept) > 2
     for t, x, v, h, a0, (x1, v1, *_) in kept:
         assert h <= stable_step(LOOSE, abs(v1), 0.0) * (1.0 + 1e-12), (t, x, v, h, v1)
+
+
+@pytest.mark.parametrize("params", [STIFF, STIFF_DAMPED], ids=["c 0.5", "c 5"])
+def test_the_one_step_shortcut_is_the_loop_to_the_bit_at_the_edge_of_stability(
+        monkeypatch, params):
+    """On the stiff spring with the error control at its loosest, RK4 steps near the
+    stable step are far from the motion (within the loose tolerance): x can fall back
+    within a step whose speed stays along the motion, a step the loop redoes. Host calls
+    of 0.1 to 1 times the stable step 2.5 / omega (a seeded draw), under a command held
+    100 calls and then vented: the one-step shortcut (``ValveModel._continue``) gives what
+    the loop gives, bit for bit."""
+    draw = random.Random(17)
+    intervals = [draw.uniform(0.1, 1.0) * 2.5 / math.sqrt(params.k / params.m)
+                 for _ in range(400)]
+    original, runs, used = ValveModel._continue, [], []
+
+    def counting(self, t_end, carry):
+        out = original(self, t_end, carry)
+        used.append(out is not None)
+        return out
+
+    for shortcut in (counting, lambda self, t_end, carry: None):
+        monkeypatch.setattr(ValveModel, "_continue", shortcut)
+        model = ValveModel(params)
+        p_command = P_AMB + (DRIVE - model.driving_force(P_AMB, P_UP)) / params.A_piston
+        states, t = [], 0.0
+        for i, interval in enumerate(intervals):
+            t += interval
+            model.advance(t, p_command if i < 200 else P_AMB, P_UP)
+            states.append(model.get_state())
+        runs.append((states, list(model.step_counts)))
+    assert runs[0] == runs[1]
+    assert sum(used) > 100  # the shortcut did the work where it could
 
 
 def test_a_step_redone_below_the_floor_fails_the_call(monkeypatch):
