@@ -687,6 +687,9 @@ def main(argv=None):
         total["killed by a rerun"] = sum(
             status in ("killed", "timeout") and own.get(mutant) not in ("killed", "timeout")
             for mutant, status in statuses.items())
+        total["mutmut's own timeouts"] = sum(  # counted with the killed, never rerun
+            status == "timeout" and own.get(mutant) == "timeout"
+            for mutant, status in statuses.items())
         mine["mutmut"] = {"by_file": by_file, "total": total, "survivors": survivors,
                           "statuses": statuses,
                           "seconds": first, "rerun_seconds": rerun, "jobs": args.jobs,
