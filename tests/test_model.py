@@ -195,6 +195,54 @@ def test_find_root_is_the_illinois_method_not_a_bisection(func, lo, hi, most):
     assert func(below) == 0.0 or (func(below) > 0.0) == (func(lo) > 0.0)
 
 
+def _illinois(func, lo, hi, f_lo, f_hi):
+    """The Illinois method written out (Dowell and Jarratt 1971): regula falsi, the value
+    kept at one end halved when the same end is kept twice in a row; bisection where the
+    secant point rounds onto an end. The points it evaluates, in order."""
+    points, kept = [], None
+    while hi - lo > 4e-16 * max(abs(lo), abs(hi)) and f_hi != 0.0:
+        z = hi - f_hi * (hi - lo) / (f_hi - f_lo)
+        if not lo < z < hi:
+            z = lo + 0.5 * (hi - lo)
+        points.append(z)
+        f_z = func(z)
+        if f_z == 0.0:
+            break
+        if (f_z > 0.0) == (f_hi > 0.0):
+            hi, f_hi = z, f_z
+            f_lo = 0.5 * f_lo if kept == "hi" else f_lo
+            kept = "hi"
+        else:
+            lo, f_lo = z, f_z
+            f_hi = 0.5 * f_hi if kept == "lo" else f_hi
+            kept = "lo"
+    return points
+
+
+@pytest.mark.parametrize("func, lo, hi", [
+    (lambda z: math.cos(z) - z, 0.0, 1.0),
+    (lambda z: z ** 3 - 0.001, 0.0, 1.0),
+    (lambda z: math.exp(20.0 * z) - 2.0, 0.0, 1.0),
+    (lambda z: 2.0 - math.exp(20.0 * z), 0.0, 1.0),
+    (lambda z: 0.5 - math.exp(-20.0 * z), 0.0, 1.0),   # the hi end kept twice in a row
+    (lambda z: -1e30 if z < 0.75 else z - 0.75, 0.0, 1.0),   # secant onto hi: bisect
+    (lambda z: z - 0.25 if z <= 0.25 else 1e30, 0.0, 1.0),   # secant onto lo: bisect
+])
+def test_find_root_evaluates_the_points_of_the_illinois_method(func, lo, hi):
+    """The points find_root evaluates are those of the method written out above, one for
+    one, all strictly inside the bracket; where the secant point rounds onto an end of the
+    bracket (a value 1e30 times the other) it bisects instead."""
+    calls = []
+
+    def counted(z):
+        calls.append(z)
+        return func(z)
+
+    find_root(counted, lo, hi, func(lo), func(hi))
+    assert calls == _illinois(func, lo, hi, func(lo), func(hi))
+    assert all(lo < z < hi for z in calls)
+
+
 def test_find_root_stops_at_xtol_and_at_an_exact_zero():
     calls = []
     root = find_root(lambda z: calls.append(z) or z - 0.3, 0.0, 1.0, -0.3, 0.7, xtol=1.0)

@@ -1,13 +1,15 @@
 """The texts of ``valve_model.parameters``: every refusal of a parameter names the quantity,
 its value, its unit and the allowed range with its unit; the notes on implausible input
 pressures and on an air column longer than the stroke, word for word, and where they
-start."""
+start; and the reference built from a calibration, stored diameters or only areas."""
+
+import math
 
 import pytest
 
 from valve_model import ValveParameters
 from valve_model.parameters import (IMPLAUSIBLE_PRESSURE, liquid_never_reaches,
-                                    pressure_mistake)
+                                    load_calibration, pressure_mistake)
 
 REFERENCE = ValveParameters.reference()
 
@@ -66,3 +68,37 @@ def test_an_air_column_longer_than_the_stroke_is_noted_in_mm():
         "x_air = 42.5 mm is longer than the stroke x_stroke = 30.5 mm: the liquid never "
         "reaches the orifice, and the valve runs as the no-oil case (the same as x_air = "
         "x_stroke). Accepted.")
+
+
+def test_the_reference_takes_the_calibration_it_is_given():
+    """ValveParameters.reference(calibration) builds on the calibration passed, not on the
+    reference file; its diameters are the calibration's stored values, to the bit."""
+    stored = load_calibration()
+    assert ValveParameters.reference().D_piston == stored["unknowns"]["D_piston"]
+    assert ValveParameters.reference().D_stem == stored["unknowns"]["D_stem"]
+    heavier = dict(stored, identified=dict(stored["identified"],
+                                           m=2.0 * stored["identified"]["m"]))
+    assert ValveParameters.reference(heavier).m == 2.0 * ValveParameters.reference().m
+    # a stored diameter is taken as it is, even where the identified area says otherwise
+    wider = {name: 1.01 * stored["unknowns"][name] for name in ("D_piston", "D_stem")}
+    params = ValveParameters.reference(dict(stored, unknowns=dict(stored["unknowns"], **wider)))
+    assert (params.D_piston, params.D_stem) == (wider["D_piston"], wider["D_stem"])
+
+
+def test_a_calibration_with_only_the_areas_gives_the_diameters_from_them():
+    """A calibration that stores the identified areas A_piston and A_stem but not the
+    diameters: D = 2 sqrt(A / pi), within round-off of the stored diameters."""
+    stored = load_calibration()
+    areas_only = dict(stored, unknowns={k: v for k, v in stored["unknowns"].items()
+                                        if k not in ("D_piston", "D_stem")})
+    params = ValveParameters.reference(areas_only)
+    for name, area in (("D_piston", "A_piston"), ("D_stem", "A_stem")):
+        assert getattr(params, name) == 2.0 * math.sqrt(stored["identified"][area] / math.pi)
+        assert getattr(params, name) == pytest.approx(stored["unknowns"][name], rel=1e-9)
+
+
+def test_a_vapour_pressure_above_the_ambient_is_refused_word_for_word():
+    with pytest.raises(ValueError) as refused:
+        ValveParameters.reference().with_changes(p_vapour=2.0e5)
+    assert str(refused.value) == ("p_vapour = 200000.0 Pa must not exceed p_ambient = "
+                                  "100000.0 Pa")
