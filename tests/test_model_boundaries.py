@@ -476,7 +476,7 @@ def test_a_poppet_reversed_within_a_step_from_a_round_speed_stops_where_its_spee
 def _creeping():
     """Found by the properties (issue 17): a design held at its crack pressure exactly,
     whose F_drive exceeds f by round-off: 8 calls of 2 ms leave it creeping at about
-    1e-15 m/s (from tests/test_model.py). Returns the parameters, the model, the crack
+    1e-15 m/s. Returns the parameters, the model, the crack
     pressure (Pa absolute)."""
     p = ValveParameters.reference().with_changes(
         m=2.0, k=4e4, d_orifice=0.00390625, rho_oil=400.0, p_vapour=0.0, f=1.0, x_c=0.0,
