@@ -79,7 +79,7 @@ def test_a_tolerance_the_step_control_cannot_use_is_refused(tolerance, message):
     """The message names the quantity and its value (a dimensionless one: no unit)."""
     with pytest.raises(ValueError) as refused:
         ValveModel(tolerance=tolerance)
-    assert " ".join(str(refused.value).split()) == message
+    assert str(refused.value) == message
     for edge in (1e-12, 0.01):
         assert ValveModel(tolerance=edge).tolerance == edge
 

@@ -20,12 +20,15 @@ P_OPEN = 30.0e5      # Pa absolute, well above the 18.32 bar gauge crack
     ("high", "{} = 'high' is not a number (allowed: [0, 1e+09] Pa)"),
 ])
 @pytest.mark.parametrize("name", ["p_command", "p_upstream"])
-def test_a_pressure_out_of_range_is_refused_under_its_own_name(name, bad, message):
-    """Either pressure refused while the other is valid, the state as it was."""
+@pytest.mark.parametrize("as_history", [False, True])
+def test_a_pressure_out_of_range_is_refused_under_its_own_name(name, bad, message, as_history):
+    """Either pressure refused while the other is valid, held or a history that gives
+    the bad value, with the value it had: the state as it was."""
     model = ValveModel()
     model.advance(0.01, P_OPEN, P_UP)
     before = model.get_state()
-    pressures = {"p_command": P_OPEN, "p_upstream": P_UP, name: bad}
+    pressures = {"p_command": P_OPEN, "p_upstream": P_UP,
+                 name: (lambda t: bad) if as_history else bad}
     with pytest.raises(ValueError) as refused:
         model.advance(0.02, pressures["p_command"], pressures["p_upstream"])
     assert str(refused.value) == message.format(name)

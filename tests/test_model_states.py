@@ -153,7 +153,7 @@ def test_every_refusal_of_a_state_names_the_field_its_value_and_unit(change, mes
     before = model.get_state()
     with pytest.raises(ValueError) as refusal:
         model.set_state(state)
-    assert " ".join(str(refusal.value).split()) == message
+    assert str(refusal.value) == message
     assert model.get_state() == before
     model.set_state(good)  # the good one is taken
     assert model.get_state() == good

@@ -69,8 +69,11 @@ def _as_function(value, spec):
 
     def checked(t):  # every evaluation, not just the interval's ends
         pressure = value(t)
-        if lo <= pressure <= hi:  # False for NaN
-            return pressure
+        try:
+            if lo <= pressure <= hi:  # False for NaN
+                return pressure
+        except TypeError:  # not a number: spec.check says so
+            pass
         return spec.check(pressure)  # raises ValueError naming the quantity
 
     return checked
@@ -175,7 +178,7 @@ def _finite(value, label, unit):
     except (TypeError, ValueError):
         raise ValueError(f"{label} = {value!r} is not a number") from None
     if not math.isfinite(number):
-        raise ValueError(f"{label} = {number!r} {unit} is not finite")
+        raise ValueError(f"{label} = {number!r}{' ' + unit if unit else ''} is not finite")
     return number
 
 
