@@ -543,3 +543,45 @@ def test_a_call_of_one_step_that_ends_exactly_on_the_oil_level_is_the_oils_arriv
     t_oil, name, v_oil = model.events[-1]
     assert (t_oil, name) == (t_end, "oil_reached") and v_oil > 0.0
     assert (model.x, model.v, model.direction) == (0.015, 0.0, 0)
+
+
+def _piston_of_area(area):
+    """A piston diameter whose area (as the parameters compute it) is ``area`` to the bit."""
+    from valve_model.parameters import circle_area
+    diameter = math.sqrt(4.0 * area / math.pi)
+    for _ in range(100):
+        if circle_area(diameter) == area:
+            return diameter
+        diameter = math.nextafter(diameter, math.inf if circle_area(diameter) < area else 0.0)
+    raise AssertionError(f"no diameter of area {area!r} m2 near {diameter!r} m")
+
+
+def test_a_step_that_ends_on_the_oils_level_at_speed_0_records_the_oils_arrival():
+    """Where the boundary and the stop fall on the same instant, the boundary's event is
+    the one recorded (the position event is kept unless the velocity's comes strictly
+    first). Built to the bit: a 1 kg poppet without spring, friction or weight, piston area
+    2^-7 m2 and the command 8192 Pa below ambient (a = -64 m/s2 exactly), moving up at
+    2^-4 m/s from x0 = 2^-6 m: one step of 2^-10 s ends at rest exactly at x0 + 2^-15 m
+    (x0 + v0 h + a h^2 / 2), and the oil's level is put there."""
+    h, t0, x0, v0 = 2.0 ** -10, 0.25, 2.0 ** -6, 2.0 ** -4
+    area = 2.0 ** -7
+    p_command = P_AMB - 64.0 / area
+
+    def moving(**changes):
+        params = _frictionless(m=1.0, h=2.0 ** -9, D_piston=_piston_of_area(area),
+                               D_stem=0.05, **changes)
+        model = ValveModel(params)
+        assert model.driving_force(p_command, P_AMB) == -64.0
+        model.set_state(dict(model.get_state(), t=t0, x=x0, v=v0, direction=1, x_max=x0,
+                             step=h))
+        return model
+
+    without_oil = moving()
+    without_oil.advance(t0 + h, p_command, P_AMB)
+    assert list(without_oil.events) == [(t0 + h, "stopped", 0.0)]
+    x1 = without_oil.x
+    assert x1 == x0 + 2.0 ** -15
+    model = moving(x_air=x1)
+    model.advance(t0 + h, p_command, P_AMB)
+    assert list(model.events) == [(t0 + h, "oil_reached", 0.0)]
+    assert (model.x, model.v, model.direction, model.layer) == (x1, 0.0, 0, 1)
