@@ -26,11 +26,19 @@ of them never end until their time limit); the document gives the time of its la
 how far it got. A stopped ``mutmut run`` resumes where it stopped when started again in
 ``--work/mutmut`` (``VALVE_MUTATION_RUN=1 PYTEST_TIMEOUT=40 python -m mutmut run``), and
 ``--part collect`` then reads it. ``--part rerun`` judges what mutmut left (its survivors,
-and the mutants it did not reach) against the tests as they are now, through
-``mutant_worker.py`` (mutmut's own MUTANT_UNDER_TEST, in forked children); ``--minutes``
-bounds it, and ``--part fold`` takes in the verdicts of one that was stopped.
-``--part differential --mutants NAME...`` compares survivors with the original on random
-runs of the model (``mutant_differential.py``), for those no test kills.
+the mutants it did not reach, and its own timeouts, which its tight CPU-time limit gives
+mutants that only run slower too) against the tests as they are now, through
+``mutant_worker.py`` (mutmut's own MUTANT_UNDER_TEST, in forked children, each under a
+wall-clock limit); ``--minutes`` bounds it, ``--mutants NAME...`` reruns those instead
+(explained survivors, after a new test), and ``--part fold`` takes in the verdicts of one
+that was stopped. ``--part differential --mutants NAME...`` compares survivors with the
+original on random runs of the model (``mutant_differential.py``), for those no test kills.
+
+After a change to a mutated function: copy the source into ``--work/mutmut/src``, start
+``mutmut run`` there and stop it once it prints "Running mutation testing" (it has then
+made the changed functions' mutants anew), remove those mutants' statuses and
+``judged_by_a_rerun`` entries from ``--work/data.json`` and their diffs from
+``--work/mutmut/diffs.json``, set them "not checked", and run ``--part rerun``.
 """
 
 import argparse
@@ -61,7 +69,7 @@ MUTATION_TESTS = ("test_model.py", "test_model_accounts.py", "test_model_boundar
                   "test_step_stability.py", "test_model_states.py", "test_parameters.py",
                   "test_derivations.py", "test_plant.py", "test_properties.py",
                   "test_slave.py", "test_command.py", "test_command_edges.py",
-                  "test_model_edges.py", "test_model_inputs.py")
+                  "test_model_edges.py", "test_model_inputs.py", "test_readout.py")
 #: String mutations change messages and names only: checked through the FMU elsewhere.
 DISABLED_MUTATIONS = ("string.wrap", "string.lower", "string.upper", "string.method.swap")
 
@@ -258,11 +266,15 @@ def _verdicts_that_stand(progress, copy, fresh, order):
     return done
 
 
-def rerun_survivors(work, jobs, statuses=None, tests=None, minutes=None):
+def rerun_survivors(work, jobs, statuses=None, tests=None, minutes=None, judged=(),
+                    only=()):
     """The mutants that ``work``'s mutmut run left (survived, reached by no test, or not
     checked: a run stopped before it reached them) and that are not explained as
-    equivalent, each run against the tests as they are now: (results with theirs replaced
-    by "killed", "timeout" or "survived", seconds).
+    equivalent, and those it timed out that no rerun has judged (``unconfirmed_timeouts``
+    of the mutants ``judged`` before), each run against the tests as they are now: (results
+    with theirs replaced by "killed", "timeout" or "survived", the mutants judged, seconds).
+    ``only``: these mutants instead, whatever their status (e.g. survivors explained as
+    equivalent, after a test was written that may kill them).
 
     Not through ``mutmut run``: mutmut resets every verdict of the functions an edited test
     file covers, and all of them when the test selection changes, so a new test file would
@@ -276,10 +288,13 @@ def rerun_survivors(work, jobs, statuses=None, tests=None, minutes=None):
     survivors go first; the rest keep their status)."""
     explained = equivalent()  # survivors explained as equivalent would only survive again
     statuses = dict(statuses or results(work))  # those of the last (re)run
+    unconfirmed = unconfirmed_timeouts(work, statuses, judged)
     names = sorted((m for m, status in statuses.items()
-                    if status in ("survived", "no tests", "not checked")
+                    if m in unconfirmed or status in ("survived", "no tests", "not checked")
                     and (status == "not checked" or diff_of(work, m)[:3] not in explained)),
-                   key=lambda m: statuses[m] == "not checked")  # the survivors first
+                   key=lambda m: (statuses[m] == "not checked", m in unconfirmed))
+    # the survivors first, then mutmut's own timeouts, then those it did not reach
+    names = list(only) or names
     fresh = _stage_rerun(work, {re.split(r"\.x(?:ǁ|_)", m)[0] for m in names})
     staged = {path.name: path.read_bytes() for path in (work / "tests").glob("*.py")}
     order = sorted(tests or MUTATION_TESTS, key=lambda name: staged.get(name) == (
@@ -297,24 +312,25 @@ def rerun_survivors(work, jobs, statuses=None, tests=None, minutes=None):
 
     workers, local = [], threading.local()  # one mutant_worker.py per thread
 
-    def pytest(mutant, *args):
+    def pytest(mutant, seconds, *args):
         worker = getattr(local, "worker", None)
         if worker is None:
             worker = local.worker = subprocess.Popen(
                 [sys.executable, str(Path(__file__).with_name("mutant_worker.py"))],
                 cwd=copy, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
             workers.append(worker)
-        worker.stdin.write(json.dumps([mutant, "-x", "-q", "-p", "no:cacheprovider", "-p",
-                                       "no:randomly", *args]) + "\n")
+        worker.stdin.write(json.dumps([mutant, seconds, "-x", "-q", "-p", "no:cacheprovider",
+                                       "-p", "no:randomly", *args]) + "\n")
         worker.stdin.flush()
         answer = json.loads(worker.stdout.readline())
-        return subprocess.CompletedProcess(args, answer["code"], answer["output"])
+        return answer["wall"], subprocess.CompletedProcess(args, answer["code"],
+                                                           answer["output"])
 
     def one(mutant):
         if mutant in done:
             return mutant, done[mutant]
         if time.perf_counter() > deadline:  # --minutes: left as it was
-            return mutant, statuses[mutant]
+            return mutant, None
         # the tests that killed the latest mutants first (most kill a neighbour too: a few
         # seconds instead of the subset's minute), then the whole subset
         with lock:
@@ -322,12 +338,16 @@ def rerun_survivors(work, jobs, statuses=None, tests=None, minutes=None):
         # a killer that runs 5 times as long as unmutated (at least 10 s) is a timeout
         limit = min(MUTANT_TEST_TIMEOUT, max(10.0, 5.0 * max(
             (clean_seconds.get(name, MUTANT_TEST_TIMEOUT) for name in first), default=0.0)))
-        proc = pytest(mutant, f"--timeout={limit:g}", *first) if first else None
-        if proc is None or proc.returncode != 1:  # passed, or a test no longer there
-            proc = pytest(mutant, *[f"tests/{name}" for name in order])
+        # and a wall-clock limit on each run (mutant_worker.py), for what pytest-timeout
+        # cannot stop
+        wall, proc = (pytest(mutant, WALL_MARGIN + limit * len(first),
+                             f"--timeout={limit:g}", *first) if first else (False, None))
+        if not wall and (proc is None or proc.returncode != 1):  # passed, or no such test
+            wall, proc = pytest(mutant, WALL_MARGIN + WALL_FACTOR * sum(clean_seconds.values()),
+                                *[f"tests/{name}" for name in order])
         status = {0: "survived", 1: "killed"}.get(proc.returncode,
                                                    f"error ({proc.returncode})")
-        if status == "killed" and "Timeout (>" in proc.stdout:  # pytest-timeout's failure
+        if wall or status == "killed" and "Timeout (>" in proc.stdout:  # or pytest-timeout's
             status = "timeout"
         failed = re.search(r"^FAILED (tests/\S+?(?:\[.*?\])?)(?: - |$)", proc.stdout,
                            re.MULTILINE)  # a test id, its parameters may hold spaces
@@ -352,19 +372,21 @@ def rerun_survivors(work, jobs, statuses=None, tests=None, minutes=None):
         raise SystemExit("the tests fail on the staged code without a mutant: run --part "
                          "mutmut, or rerun with --tests that do not depend on what changed\n"
                          + clean.stdout[-2000:])
-    started = time.perf_counter()
+    started, judged_now = time.perf_counter(), set()
     if minutes is not None:
         deadline = started + 60.0 * minutes
     try:
         with ThreadPoolExecutor(max_workers=jobs) as pool:
             for mutant, status in pool.map(one, names):
-                statuses[mutant] = status
-                print(f"  {mutant}: {status}", flush=True)
+                if status is not None:
+                    statuses[mutant] = status
+                    judged_now.add(mutant)
+                print(f"  {mutant}: {status or 'not reached (--minutes)'}", flush=True)
     finally:
         for worker in workers:
             worker.stdin.close()
             worker.wait()
-    return statuses, time.perf_counter() - started
+    return statuses, judged_now, time.perf_counter() - started
 
 
 #: How many of the tests that killed the latest mutants a rerun tries first.
@@ -376,6 +398,22 @@ KILLERS_FIRST = 8
 #: limit of twice the covering tests' time (about 100 s for the model's loop). The slowest
 #: test takes 7.5 s alone; the margin is for two workers on a busy machine.
 MUTANT_TEST_TIMEOUT = 40
+
+#: The wall-clock limit on a mutant's run of the subset in a rerun: this many times the
+#: subset's unmutated time (about 60 s), plus WALL_MARGIN seconds (also the margin on the
+#: first tests' run, whose per-test limit is that test's own): a mutant that holds its
+#: worker longer is a timeout.
+WALL_FACTOR, WALL_MARGIN = 3.0, 60.0
+
+
+def unconfirmed_timeouts(work, statuses, judged):
+    """The mutants ``statuses`` counts as timeouts on mutmut's word alone: timed out in
+    ``work``'s mutmut run and not among those a rerun ``judged``. mutmut's limit is its
+    measure of the covering tests' time plus 5 s, which a mutant that only runs slower
+    reaches too."""
+    own = results(work)
+    return {m for m, status in statuses.items()
+            if status == "timeout" and own.get(m) == "timeout" and m not in judged}
 
 
 def differential(work, mutants, runs):
@@ -595,6 +633,18 @@ def write(data):
     DOC.write_text(text, encoding="utf-8")
 
 
+def _named(given, data):
+    """mutmut's names of the mutants ``given`` as whole names or their ends after the
+    last dot or ǁ (SystemExit unless each names exactly one in ``data``)."""
+    known, names = data.get("mutmut", {}).get("statuses", {}), []
+    for name in given:
+        found = [n for n in known if n == name or re.split(r"[.ǁ]", n)[-1] == name]
+        if len(found) != 1:
+            raise SystemExit(f"{name}: {len(found)} mutants of that name")
+        names += found
+    return names
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--jobs", type=int, default=2,
@@ -622,7 +672,8 @@ def main(argv=None):
     parser.add_argument("--mutants", nargs="+", default=(), metavar="NAME",
                         help="with --part differential: the mutants (mutmut's names, or "
                              "their ends after the last dot) to compare with the original "
-                             "on random runs; nothing is written")
+                             "on random runs; nothing is written. With --part rerun: rerun "
+                             "these instead, whatever their status")
     parser.add_argument("--runs", type=int, default=20000,
                         help="with --part differential: how many random runs (default "
                              "%(default)s, seeded: the same every time)")
@@ -635,14 +686,8 @@ def main(argv=None):
     args.work.mkdir(parents=True, exist_ok=True)
     data_file = args.work / "data.json"
     if args.part == "differential":
-        known = (json.loads(data_file.read_text())["mutmut"]["statuses"]
-                 if data_file.is_file() else {})
-        names = []
-        for given in args.mutants:  # a whole name, or its end after the last dot or ǁ
-            found = [n for n in known if n == given or re.split(r"[.ǁ]", n)[-1] == given]
-            if len(found) != 1:
-                raise SystemExit(f"{given}: {len(found)} mutants of that name in {data_file}")
-            names += found
+        names = _named(args.mutants, json.loads(data_file.read_text())
+                       if data_file.is_file() else {})
         differ = differential(args.work, names, args.runs)
         for name, seeds in differ.items():
             print(f"{name}: {len(seeds)} of {args.runs} random runs end differently"
@@ -652,14 +697,18 @@ def main(argv=None):
     mine = {}
     if args.part in ("mutmut", "rerun", "fold", "collect", "both"):
         first = data.get("mutmut", {}).get("seconds")
+        judged = set(data.get("mutmut", {}).get("judged_by_a_rerun", ()))  # every rerun's
         if args.part == "fold":  # a stopped rerun's verdicts, as if it had finished
-            statuses = dict(data["mutmut"]["statuses"], **rerun_verdicts(args.work / "mutmut"))
+            verdicts = rerun_verdicts(args.work / "mutmut")
+            statuses = dict(data["mutmut"]["statuses"], **verdicts)
+            judged |= set(verdicts)
             rerun = data["mutmut"].get("rerun_seconds") or 0.0
             rerun += args.seconds or 0.0
         elif args.part == "rerun":
-            statuses, rerun = rerun_survivors(args.work / "mutmut", args.jobs,
-                                              data.get("mutmut", {}).get("statuses"),
-                                              args.tests, args.minutes)
+            statuses, judged_now, rerun = rerun_survivors(
+                args.work / "mutmut", args.jobs, data.get("mutmut", {}).get("statuses"),
+                args.tests, args.minutes, judged, _named(args.mutants, data))
+            judged |= judged_now
             rerun += data.get("mutmut", {}).get("rerun_seconds") or 0.0  # all reruns
         elif args.part == "collect":  # a run made by hand (resumed: `mutmut run` in --work)
             statuses, rerun = results(args.work / "mutmut"), data.get("mutmut", {}).get(
@@ -671,6 +720,7 @@ def main(argv=None):
             mine["note"] = args.note
         else:
             (statuses, first), rerun = run_mutmut(args.work / "mutmut", args.jobs), None
+            judged = set()
         survivors, explained = [], equivalent()
         for mutant, status in sorted(statuses.items()):
             if status in ("killed", "timeout", "not checked"):
@@ -687,13 +737,18 @@ def main(argv=None):
         total["killed by a rerun"] = sum(
             status in ("killed", "timeout") and own.get(mutant) not in ("killed", "timeout")
             for mutant, status in statuses.items())
-        total["mutmut's own timeouts"] = sum(  # counted with the killed, never rerun
-            status == "timeout" and own.get(mutant) == "timeout"
-            for mutant, status in statuses.items())
+        total["mutmut's own timeouts"] = len(  # counted with the killed, never rerun
+            unconfirmed_timeouts(args.work / "mutmut", statuses, judged))
+        rerun_of_own = [statuses[m] for m in judged if own.get(m) == "timeout"]
+        total["mutmut's timeouts rerun"] = len(rerun_of_own)
+        total["mutmut's timeouts rerun, killed"] = sum(
+            status in ("killed", "timeout") for status in rerun_of_own)
+        total["mutmut's timeouts rerun, timed out"] = rerun_of_own.count("timeout")
         mine["mutmut"] = {"by_file": by_file, "total": total, "survivors": survivors,
-                          "statuses": statuses,
+                          "statuses": statuses, "judged_by_a_rerun": sorted(judged),
                           "seconds": first, "rerun_seconds": rerun, "jobs": args.jobs,
                           "tests": list(MUTATION_TESTS), "test_timeout": MUTANT_TEST_TIMEOUT,
+                          "wall_factor": WALL_FACTOR, "wall_margin": WALL_MARGIN,
                           "disabled": list(DISABLED_MUTATIONS),
                           "note": mine.pop("note", data.get("mutmut", {}).get("note"))}
     if args.part in ("seeded", "both"):
