@@ -70,9 +70,13 @@ def by_hand(p, model, p_command, p_upstream):
     def last(name, default):  # accounts: [count, t_first, v_first, t_last, v_last]
         return tuple(accounts[name][3:]) if name in accounts else default
     t_seat, v_seat = last(SEAT_REACHED, (-1.0, 0.0))
+    phase = (0 if d == 0 and x <= 0.0 else 3 if d == 0 and x >= p.x_stroke
+             else 2 if layer else 1)  # seated, air, liquid, fully open
+    kv = 3600.0 * math.sqrt(2.0 * 1e5 / 1000.0) * p.C_d_valve * area  # m3/h of water, 1 bar
     out.update(F_friction=friction, F_contact=contact, F_net=active + friction + contact,
-               x=x, v=v, layer=layer, opening=x / p.x_stroke, A_flow=area,
-               A_eff=p.C_d_valve * area, p_oil=p_oil, Q_oil=q_oil,
+               x=x, v=v, layer=layer, phase=phase, opening=x / p.x_stroke, A_flow=area,
+               A_eff=p.C_d_valve * area, Kv=kv, Cv=kv / 0.865, p_oil=p_oil, Q_oil=q_oil,
+               x_max=model.x_max, openings=accounts.get(LEFT_SEAT, [0])[0],
                p_command_applied=p_command, t_crack=last(LEFT_SEAT, (-1.0,))[0],
                t_oil=last(OIL_REACHED, (-1.0,))[0], t_full=last(FULL_STROKE, (-1.0,))[0],
                t_seat=t_seat, v_seat=abs(v_seat), E_seat=0.5 * p.m * v_seat ** 2,
@@ -84,6 +88,7 @@ def check(p, model, p_command, p_upstream=P_UP):
     """The readout is the one by hand, each output within round-off (1e-12 of the largest
     force for the forces); returns it."""
     out, expected = model.readout(p_command, p_upstream), by_hand(p, model, p_command, p_upstream)
+    assert set(out) == set(expected)  # every output
     scale = max(abs(value) for name, value in expected.items() if name.startswith("F_"))
     for name, value in expected.items():
         tolerance = 1e-12 * scale if name.startswith("F_") else 0.0
