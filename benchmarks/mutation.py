@@ -288,7 +288,7 @@ def rerun_survivors(work, jobs, statuses=None, tests=None, minutes=None, judged=
     survivors go first; the rest keep their status)."""
     explained = equivalent()  # survivors explained as equivalent would only survive again
     statuses = dict(statuses or results(work))  # those of the last (re)run
-    unconfirmed = unconfirmed_timeouts(work, statuses, judged)
+    unconfirmed = unconfirmed_timeouts(results(work), statuses, judged)
     names = sorted((m for m, status in statuses.items()
                     if m in unconfirmed or status in ("survived", "no tests", "not checked")
                     and (status == "not checked" or diff_of(work, m)[:3] not in explained)),
@@ -406,12 +406,11 @@ MUTANT_TEST_TIMEOUT = 40
 WALL_FACTOR, WALL_MARGIN = 3.0, 60.0
 
 
-def unconfirmed_timeouts(work, statuses, judged):
+def unconfirmed_timeouts(own, statuses, judged):
     """The mutants ``statuses`` counts as timeouts on mutmut's word alone: timed out in
-    ``work``'s mutmut run and not among those a rerun ``judged``. mutmut's limit is its
-    measure of the covering tests' time plus 5 s, which a mutant that only runs slower
-    reaches too."""
-    own = results(work)
+    mutmut's run (its verdicts ``own``, from ``results``) and not among those a rerun
+    ``judged``. mutmut's limit is its measure of the covering tests' time plus 5 s, which a
+    mutant that only runs slower reaches too."""
     return {m for m, status in statuses.items()
             if status == "timeout" and own.get(m) == "timeout" and m not in judged}
 
@@ -738,7 +737,7 @@ def main(argv=None):
             status in ("killed", "timeout") and own.get(mutant) not in ("killed", "timeout")
             for mutant, status in statuses.items())
         total["mutmut's own timeouts"] = len(  # counted with the killed, never rerun
-            unconfirmed_timeouts(args.work / "mutmut", statuses, judged))
+            unconfirmed_timeouts(own, statuses, judged))
         rerun_of_own = [statuses[m] for m in judged if own.get(m) == "timeout"]
         total["mutmut's timeouts rerun"] = len(rerun_of_own)
         total["mutmut's timeouts rerun, killed"] = sum(

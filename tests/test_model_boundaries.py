@@ -10,6 +10,7 @@ import pytest
 import valve_model.motion as motion
 from valve_model import ValveModel, ValveParameters
 from valve_model.integrator import rk4_step
+from valve_model.parameters import circle_area
 
 P_AMB = 1.0e5        # Pa absolute
 P_UP = 5.0e5         # Pa absolute
@@ -547,7 +548,6 @@ def test_a_call_of_one_step_that_ends_exactly_on_the_oil_level_is_the_oils_arriv
 
 def _piston_of_area(area):
     """A piston diameter whose area (as the parameters compute it) is ``area`` to the bit."""
-    from valve_model.parameters import circle_area
     diameter = math.sqrt(4.0 * area / math.pi)
     for _ in range(100):
         if circle_area(diameter) == area:

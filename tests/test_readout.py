@@ -14,6 +14,8 @@ import pytest
 from valve_model import ValveModel, ValveParameters
 from valve_model.motion import FULL_STROKE, LEFT_SEAT, OIL_REACHED, SEAT_REACHED
 
+from test_derivations import eq8, suction  # Eq. (8) and the largest suction, by hand
+
 P_AMB = 1.0e5        # Pa absolute
 P_UP = 5.0e5         # Pa absolute
 P_OPEN = 30.0e5      # Pa absolute, well above the 18.32 bar gauge crack
@@ -44,15 +46,15 @@ def by_hand(p, model, p_command, p_upstream):
     for n, (top, density) in enumerate(_layers(p), start=1):
         if top < x or top == x and d >= 0:  # at a boundary going down: the layer below
             layer, rho = n, density
-    c = rho * a_piston1 / 2.0 * (a_piston1 / (p.C_d * _area(p.d_orifice))) ** 2  # Eq. (8)
+    c = eq8(p, rho)
     damping, p_oil, q_oil = 0.0, p.p_ambient, 0.0
     if d != 0 and layer:
         damping = c * v * abs(v)                       # Eq. (6)
         p_oil = p.p_ambient + damping / a_piston1      # Eq. (2)
         q_oil = a_piston1 * v                          # Eq. (7)
-        suction = (p.p_ambient - p.p_vapour) * a_piston1
-        if damping < -suction:  # chamber 2 at p_vapour: the liquid follows no faster
-            damping, p_oil, q_oil = -suction, p.p_vapour, -a_piston1 * math.sqrt(suction / c)
+        limit = suction(p)
+        if damping < -limit:  # chamber 2 at p_vapour: the liquid follows no faster
+            damping, p_oil, q_oil = -limit, p.p_vapour, -a_piston1 * math.sqrt(limit / c)
     out = {"F_command": a_piston * (p_command - p.p_ambient),
            "F_upstream": -_area(p.D_seat) * (p_upstream - p.p_ambient),
            "F_spring": -p.k * (x + p.x_c), "F_gravity": -p.m * p.g, "F_damping": -damping}
@@ -203,9 +205,8 @@ def test_a_whole_cycle_through_three_layers_reads_as_by_hand(reference):
         for model, p_command in run(p, commands, step=5e-4):
             for command in (p_command, P_AMB, P_OPEN):
                 out = check(p, model, command)
-            suction = (p.p_ambient - p.p_vapour) * (_area(p.D_piston) - _area(p.D_stem))
             met.add((out["layer"], model.direction,
-                     out["F_damping"] == pytest.approx(suction, rel=1e-12)))
+                     out["F_damping"] == pytest.approx(suction(p), rel=1e-12)))
     assert model.direction < 0  # still closing slowly
     assert {(layer, d) for layer, d, _ in met} >= {(n, d) for n in range(4) for d in (-1, 1)}
     drawn_back = {limited for layer, d, limited in met if layer and d < 0}
