@@ -664,8 +664,11 @@ def thread_host(tmp_path_factory):
 
 
 def run_threads(thread_host, fmu_folder, library, orifices, steps=1500, rounds=5):
-    """thread_host's figures: (the median of the rounds' ratios threads / sequential,
-    {orifice: (sequential hash, threaded hash)}, errors)."""
+    """thread_host's figures: (the smallest of the rounds' ratios threads / sequential,
+    {orifice: (sequential hash, threaded hash)}, errors). The smallest, as timeit takes: a
+    convoy slows every round (3-6x), the other processes of a shared machine only some (the
+    medians of four runs on 2 shared cores went from 1.42 to 1.66 and one test run's reached
+    1.83, while their smallest stayed within 1.11-1.34)."""
     folder, _, guid, vrs = fmu_folder
     proc = subprocess.run([str(thread_host), str(library), guid,
                            (folder / "resources").as_uri(), str(steps), "1e-4", str(rounds),
@@ -674,7 +677,7 @@ def run_threads(thread_host, fmu_folder, library, orifices, steps=1500, rounds=5
                           capture_output=True, text=True, env=CLEAN_ENV, timeout=600)
     assert proc.returncode == 0, proc.stdout + proc.stderr[-2000:]
     rounds = re.findall(r"^round \d+ sequential (\S+) threads (\S+)$", proc.stdout, re.M)
-    ratio = sorted(float(b) / float(a) for a, b in rounds)[len(rounds) // 2]  # the median
+    ratio = min(float(b) / float(a) for a, b in rounds)
     hashes = {float(m[0]): (m[1], m[2]) for m in
               re.findall(r"^instance \d+ d (\S+) sequential (\S+) threads (\S+)$", proc.stdout,
                          re.M)}
@@ -684,9 +687,10 @@ def run_threads(thread_host, fmu_folder, library, orifices, steps=1500, rounds=5
 
 def test_instances_in_two_threads_give_the_same_bits_and_do_not_convoy(thread_host, fmu_folder):
     """Two instances stepped from two host threads at once, against the same two one after
-    the other. The interpreter's lock changing hands at every call made the threads 3-6x
-    slower; the issue's target (<= 1.1x, also with 4 threads and in libcosim) is printed by
-    benchmarks/threads.py. Here only the convoy is checked, with room for a busy machine."""
+    the other, in five rounds. The interpreter's lock changing hands at every call made the
+    threads 3-6x slower in every round; the issue's target (<= 1.1x, also with 4 threads and
+    in libcosim) is printed by benchmarks/threads.py. Here only the convoy is checked: the
+    best round, with room for a busy machine."""
     _, library, _, _ = fmu_folder
     ratio, hashes, errors = run_threads(thread_host, fmu_folder, library, [2e-3, 4e-3])
     assert errors == 0 and len(hashes) == 2
